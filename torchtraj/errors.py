@@ -1,0 +1,48 @@
+"""The error hierarchy of torchtraj.
+
+Every error raised on bad *input* derives from :class:`TorchTrajError` and
+from the matching builtin (``ValueError`` / ``TypeError`` / ``KeyError``), so
+callers can catch either.  Failed optimal-control solves are *not* errors:
+they come back as a ``Trajectory`` with ``success=False``.
+"""
+
+from __future__ import annotations
+
+
+class TorchTrajError(Exception):
+    """Base class of all errors raised by torchtraj on bad input."""
+
+
+class ShapeError(TorchTrajError, ValueError):
+    """An array has the wrong shape (names expected and received shapes)."""
+
+
+class DTypeError(TorchTrajError, TypeError):
+    """Arrays of mixed or unsupported dtypes were passed together."""
+
+
+class DeviceError(TorchTrajError, ValueError):
+    """Tensors on different devices were passed together."""
+
+
+class NonFiniteError(TorchTrajError, ValueError):
+    """An input holds NaN or infinite values."""
+
+
+class OutOfBoundsError(TorchTrajError, ValueError):
+    """A state or control lies outside its box."""
+
+
+class ConfigError(TorchTrajError, KeyError):
+    """A configuration names an unknown key or holds a value of the wrong type."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+class StoreError(TorchTrajError, OSError):
+    """A stored file is missing, truncated or corrupted (names the file)."""
+
+
+class NotFittedError(TorchTrajError, RuntimeError):
+    """A model was used for prediction before it was fitted."""

@@ -1,0 +1,94 @@
+"""Small input checks shared by all modules; they raise typed errors, never ``assert``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from torchtraj.errors import DeviceError, DTypeError, NonFiniteError, ShapeError
+
+DEFAULT_DTYPE = torch.float64
+
+
+def as_tensor(
+    value, name: str, *, dtype: torch.dtype | None = None, device=None
+) -> torch.Tensor:
+    """Convert ``value`` to a floating tensor (float64 unless it already is a floating tensor)."""
+    if isinstance(value, torch.Tensor):
+        if not value.is_floating_point():
+            value = value.to(dtype or DEFAULT_DTYPE)
+        if dtype is not None and value.dtype != dtype:
+            value = value.to(dtype)
+        if device is not None:
+            value = value.to(device)
+        return value
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DTypeError(f"{name}: expected a numeric array, got {type(value).__name__}") from exc
+    return torch.as_tensor(array, dtype=dtype or DEFAULT_DTYPE, device=device)
+
+
+def check_last_dim(tensor: torch.Tensor, size: int, name: str) -> None:
+    """Raise :class:`ShapeError` unless ``tensor`` has shape ``(..., size)``."""
+    if tensor.ndim == 0 or tensor.shape[-1] != size:
+        raise ShapeError(f"{name}: expected shape (..., {size}), got {tuple(tensor.shape)}")
+
+
+def check_matrix(tensor: torch.Tensor, size: int, name: str) -> None:
+    """Raise :class:`ShapeError` unless ``tensor`` has shape ``(n, size)``."""
+    if tensor.ndim != 2 or tensor.shape[-1] != size:
+        raise ShapeError(f"{name}: expected shape (n, {size}), got {tuple(tensor.shape)}")
+
+
+def check_finite(tensor: torch.Tensor, name: str) -> None:
+    """Raise :class:`NonFiniteError` if ``tensor`` holds NaN or inf."""
+    if not bool(torch.isfinite(tensor).all()):
+        bad = int((~torch.isfinite(tensor)).sum())
+        raise NonFiniteError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
+
+
+def check_same_kind(tensors: Sequence[torch.Tensor], names: Sequence[str]) -> None:
+    """Raise :class:`DTypeError` / :class:`DeviceError` if tensors disagree in dtype or device."""
+    first, first_name = tensors[0], names[0]
+    for tensor, name in zip(tensors[1:], names[1:]):
+        if tensor.dtype != first.dtype:
+            raise DTypeError(
+                f"{name} has dtype {tensor.dtype} but {first_name} has {first.dtype}; "
+                "pass both in one dtype"
+            )
+        if tensor.device != first.device:
+            raise DeviceError(
+                f"{name} is on {tensor.device} but {first_name} is on {first.device}"
+            )
+
+
+def check_state_control(
+    x, u, n_x: int, n_u: int, *, finite: bool = True
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Validate a pair ``x (..., n_x)``, ``u (..., n_u)`` and return them as tensors.
+
+    Non-tensor input becomes float64; tensors keep their dtype and device and
+    must agree with each other.  Leading (batch) shapes must broadcast.
+    """
+    x_was_tensor, u_was_tensor = isinstance(x, torch.Tensor), isinstance(u, torch.Tensor)
+    x = as_tensor(x, "x")
+    u = as_tensor(u, "u", dtype=x.dtype if not u_was_tensor else None,
+                  device=x.device if not u_was_tensor else None)
+    if not x_was_tensor and u_was_tensor:
+        x = x.to(dtype=u.dtype, device=u.device)
+    check_last_dim(x, n_x, "x")
+    check_last_dim(u, n_u, "u")
+    check_same_kind([x, u], ["x", "u"])
+    try:
+        torch.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    except RuntimeError as exc:
+        raise ShapeError(
+            f"batch shapes of x {tuple(x.shape)} and u {tuple(u.shape)} do not broadcast"
+        ) from exc
+    if finite:
+        check_finite(x, "x")
+        check_finite(u, "u")
+    return x, u
