@@ -28,7 +28,7 @@ class Box:
         object.__setattr__(self, "upper", upper)
 
     @classmethod
-    def symmetric(cls, upper) -> "Box":
+    def symmetric(cls, upper) -> Box:
         upper = np.asarray(upper, dtype=np.float64)
         return cls(-upper, upper)
 
@@ -43,7 +43,7 @@ class Box:
             and np.array_equal(self.upper, other.upper)
         )
 
-    def widened(self, fraction: float) -> "Box":
+    def widened(self, fraction: float) -> Box:
         """The box scaled about its centre by ``1 + fraction`` (paper: 5 percent in simulation)."""
         centre, half = (self.upper + self.lower) / 2, (self.upper - self.lower) / 2
         return Box(centre - (1 + fraction) * half, centre + (1 + fraction) * half)

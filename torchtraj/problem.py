@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.box import Box
+from torchtraj.errors import ConfigError, ShapeError
 
 _ARRAY_FIELDS = ("x_start", "x_goal", "u_goal", "Q", "R", "Q_f", "x_ref", "u_ref")
 
@@ -105,7 +105,7 @@ class PointToPointProblem:
     def free_final_time(self) -> bool:
         return self.final_time is None
 
-    def replace(self, **changes) -> "PointToPointProblem":
+    def replace(self, **changes) -> PointToPointProblem:
         """A copy with some fields changed (e.g. ``x_start``)."""
         return dataclasses.replace(self, **changes)
 
@@ -132,15 +132,17 @@ class PointToPointProblem:
             value = getattr(self, f.name)
             if isinstance(value, Box):
                 value = value.to_dict()
+            elif isinstance(value, np.ndarray) and value.ndim == 1:
+                value = [None if np.isnan(v) else float(v) for v in value]
             elif isinstance(value, np.ndarray):
-                value = [None if np.isnan(v) else float(v) for v in value.ravel()] if value.ndim == 1 else value.tolist()
+                value = value.tolist()
             elif isinstance(value, tuple):
                 value = list(value)
             out[f.name] = value
         return out
 
     @classmethod
-    def from_dict(cls, data: dict, base: "PointToPointProblem | None" = None) -> "PointToPointProblem":
+    def from_dict(cls, data: dict, base: PointToPointProblem | None = None) -> PointToPointProblem:
         """Build from a dict; with ``base``, the dict only overrides the fields it names."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
@@ -162,7 +164,7 @@ class PointToPointProblem:
         return cls(**merged)
 
     @classmethod
-    def from_yaml(cls, path: str | Path, base: "PointToPointProblem | None" = None) -> "PointToPointProblem":
+    def from_yaml(cls, path: str | Path, base: PointToPointProblem | None = None) -> PointToPointProblem:
         import yaml
 
         with open(path) as fh:

@@ -65,6 +65,21 @@ def check_same_kind(tensors: Sequence[torch.Tensor], names: Sequence[str]) -> No
             )
 
 
+def broadcast_batch(a: Sequence[int], b: Sequence[int]) -> tuple[int, ...] | None:
+    """Broadcast of two shapes, or None if they do not broadcast (``torch.broadcast_shapes``
+    costs ~100 us a call, which matters in the simulator's inner loop)."""
+    if tuple(a) == tuple(b):
+        return tuple(a)
+    n = max(len(a), len(b))
+    a, b = (1,) * (n - len(a)) + tuple(a), (1,) * (n - len(b)) + tuple(b)
+    out = []
+    for i, j in zip(a, b):
+        if i != j and i != 1 and j != 1:
+            return None
+        out.append(j if i == 1 else i)
+    return tuple(out)
+
+
 def check_state_control(
     x, u, n_x: int, n_u: int, *, finite: bool = True
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -82,13 +97,9 @@ def check_state_control(
     check_last_dim(x, n_x, "x")
     check_last_dim(u, n_u, "u")
     check_same_kind([x, u], ["x", "u"])
-    try:
-        torch.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-    except RuntimeError as exc:
-        raise ShapeError(
-            f"batch shapes of x {tuple(x.shape)} and u {tuple(u.shape)} do not broadcast"
-        ) from exc
-    if finite:
+    if broadcast_batch(x.shape[:-1], u.shape[:-1]) is None:
+        raise ShapeError(f"batch shapes of x {tuple(x.shape)} and u {tuple(u.shape)} do not broadcast")
+    if finite and not bool(torch.isfinite(x).all() & torch.isfinite(u).all()):
         check_finite(x, "x")
         check_finite(u, "u")
     return x, u

@@ -1,8 +1,8 @@
 """Control systems: the Manutec r3 and small systems for tests, with a name registry."""
 
+from torchtraj.box import Box
 from torchtraj.errors import ConfigError
 from torchtraj.systems.base import ControlSystem
-from torchtraj.box import Box
 from torchtraj.systems.manutec_r3 import ManutecR3
 from torchtraj.systems.simple import CartPole, DoubleIntegrator, Pendulum
 

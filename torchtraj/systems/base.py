@@ -18,10 +18,16 @@ import casadi as ca
 import numpy as np
 import torch
 
+from torchtraj.box import Box
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems import ops as _ops
-from torchtraj.box import Box
-from torchtraj.validation import as_tensor, check_finite, check_last_dim, check_state_control
+from torchtraj.validation import (
+    as_tensor,
+    broadcast_batch,
+    check_finite,
+    check_last_dim,
+    check_state_control,
+)
 
 
 class ControlSystem(ABC):
@@ -75,11 +81,14 @@ class ControlSystem(ABC):
         Raises ShapeError / DTypeError / DeviceError / NonFiniteError on bad input.
         """
         x, u = check_state_control(x, u, self.n_x, self.n_u)
-        batch = torch.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-        x = x.expand(*batch, self.n_x)
-        u = u.expand(*batch, self.n_u)
+        batch = broadcast_batch(x.shape[:-1], u.shape[:-1])
+        if x.shape[:-1] != batch:
+            x = x.expand(*batch, self.n_x)
+        if u.shape[:-1] != batch:
+            u = u.expand(*batch, self.n_u)
         out = self.rhs(list(x.unbind(-1)), list(u.unbind(-1)), _ops.TORCH)
-        return torch.stack([torch.as_tensor(c, dtype=x.dtype, device=x.device).expand(batch) for c in out], -1)
+        return torch.stack([c if isinstance(c, torch.Tensor) and c.shape == batch else
+                            torch.as_tensor(c, dtype=x.dtype, device=x.device).expand(batch) for c in out], -1)
 
     # --- CasADi ---------------------------------------------------------------------
     def casadi_dynamics(self) -> ca.Function:
@@ -118,7 +127,7 @@ class ControlSystem(ABC):
         (from the symbolic CasADi Jacobian, so no finite-difference error).
         """
         x, u = check_state_control(x, u, self.n_x, self.n_u)
-        batch = torch.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        batch = broadcast_batch(x.shape[:-1], u.shape[:-1])
         xs = x.detach().expand(*batch, self.n_x).reshape(-1, self.n_x).cpu().double().numpy()
         us = u.detach().expand(*batch, self.n_u).reshape(-1, self.n_u).cpu().double().numpy()
         jac = self.casadi_jacobians().map(xs.shape[0])

@@ -7,9 +7,9 @@ from functools import cached_property
 import numpy as np
 import torch
 
+from torchtraj.box import Box
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems.base import ControlSystem
-from torchtraj.box import Box
 from torchtraj.systems.ops import solve_sym3
 
 #: torque at the gear outputs per volt: F = GEAR * u  [N m / V]
@@ -19,6 +19,29 @@ U_MAX = (7.5, 7.5, 7.5)
 X0 = (0.0, -1.5, 0.0, 0.0, 0.0, 0.0)
 X_GOAL = (1.0, -1.95, 1.0, 0.0, 0.0, 0.0)
 RHO = 1e-3
+
+
+def _is_zero(value) -> bool:
+    return isinstance(value, float) and value == 0.0
+
+
+def christoffel_term(dM, qd, k: int):
+    """``c_k = sum_ij 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i qd_j`` with
+    ``dM[i][k][j] = dM_kj / dq_i``; summed over ``i <= j`` (the symbol is symmetric in i, j)
+    and skipping structural zeros."""
+    total = 0.0
+    for i in range(3):
+        for j in range(i, 3):
+            parts = [(dM[i][k][j], 1.0), (dM[j][k][i], 1.0), (dM[k][i][j], -1.0)]
+            gamma = 0.0
+            for value, sign in parts:
+                if not _is_zero(value):
+                    gamma = gamma + sign * value
+            if _is_zero(gamma):
+                continue
+            weight = 0.5 if i == j else 1.0
+            total = total + weight * gamma * (qd[i] * qd[j])
+    return total
 
 
 class ManutecR3(ControlSystem):
@@ -70,9 +93,9 @@ class ManutecR3(ControlSystem):
         m13 = -b2 * c23
         m22 = k["c0"] + k["c1"] * c3
         m23 = k["d0"] + a2 * c3
-        m33 = k["e0"] + 0 * c3
+        m33 = k["e0"]
         M = [[m11, m12, m13], [m12, m22, m23], [m13, m23, m33]]
-        zero = 0 * c3
+        zero = 0.0  # structural zeros stay Python floats so the Coriolis sum can skip them
         # derivatives with respect to q2 and q3 (q1 does not enter)
         d11_2 = 2 * a1 * s22 + 2 * a2 * s223 + 2 * a3 * s2233
         d11_3 = -a2 * s3 + a2 * s223 + 2 * a3 * s2233
@@ -96,14 +119,7 @@ class ManutecR3(ControlSystem):
         q, qd = x[:3], x[3:]
         M, dM = self.mass_matrix_terms(q, ops)
         g = self.gravity_terms(q, ops)
-        coriolis = []
-        for kk in range(3):
-            c_k = 0
-            for i in range(3):
-                for j in range(3):
-                    gamma = 0.5 * (dM[i][kk][j] + dM[j][kk][i] - dM[kk][i][j])
-                    c_k = c_k + gamma * qd[i] * qd[j]
-            coriolis.append(c_k)
+        coriolis = [christoffel_term(dM, qd, k) for k in range(3)]
         torque = [GEAR[i] * u[i] for i in range(3)]
         qdd = solve_sym3(M, [torque[i] - coriolis[i] - g[i] for i in range(3)])
         return [qd[0], qd[1], qd[2], *qdd]

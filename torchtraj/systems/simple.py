@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from torchtraj.box import Box
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems.base import ControlSystem
-from torchtraj.box import Box
 
 
 class DoubleIntegrator(ControlSystem):
