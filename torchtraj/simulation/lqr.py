@@ -1,0 +1,126 @@
+"""LQR design of the PI controller near the goal (paper eqs. 16-17, ``specs/method.md``).
+
+Linearise ``xdot = f(x, u)`` at ``(x_goal, u_goal)`` to ``A (n_x, n_x)``, ``B (n_x, n_u)``,
+augment with the integrals ``z (n_i,)`` of the joint-position errors
+(``zdot = S (x - x_goal)``, ``S`` selecting ``joint_indices``), and solve the CARE
+
+    A_a' P + P A_a - P B_a R^-1 B_a' P + blkdiag(Q_x, Q_i) = 0,   R = Q_u,
+
+with :func:`scipy.linalg.solve_continuous_are`; ``[K, K_i] = R^-1 B_a' P``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from torchtraj.errors import ConfigError, ShapeError
+from torchtraj.simulation.policies import LQRPIController
+
+__all__ = ["PAPER_Q_I", "PAPER_Q_U", "PAPER_Q_X", "LQRDesign", "design_lqr_pi"]
+
+#: weights of the paper (Sec. III-C); Q_i on the three joint-position integrals
+PAPER_Q_X = (80.0, 350.0, 100.0, 0.0, 0.0, 0.0)
+PAPER_Q_U = (1.0, 1.0, 1.0)
+PAPER_Q_I = (10.0, 4500.0, 800.0)
+
+
+@dataclass(frozen=True, eq=False)
+class LQRDesign:
+    """Everything the design computed (float64 numpy).
+
+    ``A (n_x, n_x)``, ``B (n_x, n_u)``; augmented ``A_aug (n_x+n_i, n_x+n_i)``,
+    ``B_aug (n_x+n_i, n_u)``, ``Q_aug``, ``R (n_u, n_u)``; CARE solution ``P``;
+    gains ``K (n_u, n_x)``, ``K_i (n_u, n_i)``; ``eigenvalues`` of ``A_aug - B_aug [K, K_i]``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    A_aug: np.ndarray
+    B_aug: np.ndarray
+    Q_aug: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    K_i: np.ndarray
+    eigenvalues: np.ndarray
+
+    @property
+    def slowest_pole(self) -> float:
+        """Largest real part among the closed-loop eigenvalues [1/s]."""
+        return float(np.max(self.eigenvalues.real))
+
+    def care_residual(self) -> float:
+        """Max-abs residual of the Riccati equation at ``P``."""
+        A, B, P, R = self.A_aug, self.B_aug, self.P, self.R
+        res = A.T @ P + P @ A - P @ B @ np.linalg.solve(R, B.T @ P) + self.Q_aug
+        return float(np.max(np.abs(res)))
+
+
+def _weight(value, n: int, name: str) -> np.ndarray:
+    w = np.asarray(value, dtype=np.float64)
+    if w.ndim == 0:
+        w = w * np.eye(n)
+    elif w.ndim == 1:
+        w = np.diag(w)
+    if w.shape != (n, n):
+        raise ShapeError(f"{name}: expected a scalar, ({n},) or ({n}, {n}) weight, got shape {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ConfigError(f"{name}: weights must be finite")
+    return w
+
+
+def design_lqr_pi(
+    system,
+    x_goal: Sequence[float] | np.ndarray | None = None,
+    u_goal: Sequence[float] | np.ndarray | None = None,
+    Q_x: Sequence[float] | np.ndarray = PAPER_Q_X,
+    Q_u: Sequence[float] | np.ndarray = PAPER_Q_U,
+    Q_i: Sequence[float] | np.ndarray = PAPER_Q_I,
+    joint_indices: Sequence[int] = (0, 1, 2),
+    clip: bool = True,
+) -> LQRPIController:
+    """The LQR-designed PI controller for ``system`` at its goal.
+
+    ``x_goal (n_x,)``, ``u_goal (n_u,)`` default to the system's point-to-point
+    problem.  Weights are scalars, diagonals or full matrices: ``Q_x (n_x)``,
+    ``Q_u (n_u)``, ``Q_i (n_i)`` with ``n_i = len(joint_indices)`` (defaults: the
+    paper's Manutec r3 weights).  The returned controller clips to the system's
+    control box (``clip=True``) and carries the design as ``.design`` (:class:`LQRDesign`).
+    Raises :class:`ConfigError` if the augmented pair is not stabilisable/detectable.
+    """
+    problem = system.point_to_point() if (x_goal is None or u_goal is None) else None
+    x_goal = np.asarray(problem.x_goal if x_goal is None else x_goal, dtype=np.float64).reshape(-1)
+    u_goal = np.asarray(problem.u_goal if u_goal is None else u_goal, dtype=np.float64).reshape(-1)
+    n_x, n_u = system.n_x, system.n_u
+    if x_goal.shape != (n_x,) or u_goal.shape != (n_u,):
+        raise ShapeError(f"x_goal {x_goal.shape} / u_goal {u_goal.shape}: expected ({n_x},) / ({n_u},)")
+    if not (np.all(np.isfinite(x_goal)) and np.all(np.isfinite(u_goal))):
+        raise ConfigError("x_goal and u_goal must be fully specified (no NaN) for the LQR design")
+    joints = [int(i) for i in joint_indices]
+    if not joints or min(joints) < 0 or max(joints) >= n_x or len(set(joints)) != len(joints):
+        raise ConfigError(f"joint_indices {joints} must be distinct indices into the {n_x} states")
+    n_i = len(joints)
+    Qx, R, Qi = _weight(Q_x, n_x, "Q_x"), _weight(Q_u, n_u, "Q_u"), _weight(Q_i, n_i, "Q_i")
+
+    A, B = system.linearize(x_goal, u_goal)
+    S = np.zeros((n_i, n_x))
+    S[np.arange(n_i), joints] = 1.0
+    A_aug = np.block([[A, np.zeros((n_x, n_i))], [S, np.zeros((n_i, n_i))]])
+    B_aug = np.vstack([B, np.zeros((n_i, n_u))])
+    Q_aug = scipy.linalg.block_diag(Qx, Qi)
+    try:
+        P = scipy.linalg.solve_continuous_are(A_aug, B_aug, Q_aug, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ConfigError(f"the CARE of the augmented system has no stabilising solution: {exc}") from exc
+    K_aug = np.linalg.solve(R, B_aug.T @ P)
+    eig = np.linalg.eigvals(A_aug - B_aug @ K_aug)
+    design = LQRDesign(A=A, B=B, A_aug=A_aug, B_aug=B_aug, Q_aug=Q_aug, R=R, P=P,
+                       K=K_aug[:, :n_x], K_i=K_aug[:, n_x:], eigenvalues=eig)
+    controller = LQRPIController(design.K, design.K_i, x_goal, u_goal, joints,
+                                 control_box=system.control_box if clip else None)
+    controller.design = design
+    return controller
