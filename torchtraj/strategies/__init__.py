@@ -1,0 +1,16 @@
+"""Start-state selection strategies (paper Sec. II-B) and their combination."""
+
+from torchtraj.strategies.adjoint import AdjointStrategy
+from torchtraj.strategies.base import Candidate, PoolStrategy, Strategy, StrategyContext
+from torchtraj.strategies.combination import RoundRobin
+from torchtraj.strategies.feasibility import Correction, make_feasible
+from torchtraj.strategies.peaks import distinguished_peak, qualifying_peaks, rising_start
+from torchtraj.strategies.sampling import HaltonStrategy, LatinHypercubeStrategy, UniformBallStrategy
+from torchtraj.strategies.sensitivity import SensitivityStrategy
+from torchtraj.strategies.simulation import SimulationStrategy
+
+__all__ = [
+    "AdjointStrategy", "Candidate", "Correction", "HaltonStrategy", "LatinHypercubeStrategy", "PoolStrategy",
+    "RoundRobin", "SensitivityStrategy", "SimulationStrategy", "Strategy", "StrategyContext",
+    "UniformBallStrategy", "distinguished_peak", "make_feasible", "qualifying_peaks", "rising_start",
+]

@@ -1,0 +1,137 @@
+"""The strategy interface and the pieces all pool-based strategies share.
+
+A strategy *observes* every new trajectory (growing its own candidate pool) and,
+when it has the turn, *proposes* the next start state.  Pool-based strategies
+choose the candidate with the largest predictive variance of the approximator
+(summed over control outputs); it then leaves the pool.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from torchtraj.box import Box
+from torchtraj.ocp.trajectory import Trajectory
+from torchtraj.strategies.feasibility import make_feasible
+
+#: ``flow(x (B, n_x), u (B, n_u), dt) -> x(t + dt) (B, n_x)`` with the control held fixed
+Flow = Callable[[torch.Tensor, torch.Tensor, float], torch.Tensor]
+#: ``rollout(x_start (n_x,), t (K,)) -> x (K', n_x)`` under the current learned policy (K' <= K
+#: if the simulation stopped early)
+Rollout = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass
+class StrategyContext:
+    """What strategies may look at.  Built by the learning loop once per iteration."""
+
+    x0: np.ndarray
+    state_box: Box
+    approximator: object | None = None
+    flow: Flow | None = None
+    rollout: Rollout | None = None
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A proposed start state ``x (n_x,)``, derived from ``x_ref`` by ``strategy``."""
+
+    x: np.ndarray
+    x_ref: np.ndarray
+    strategy: str
+    correction: str = "none"
+
+    def to_dict(self) -> dict:
+        return {"x": self.x.tolist(), "x_ref": self.x_ref.tolist(), "strategy": self.strategy,
+                "correction": self.correction}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Candidate:
+        return cls(np.asarray(d["x"]), np.asarray(d["x_ref"]), d["strategy"], d["correction"])
+
+
+def summed_variance(approximator, x: np.ndarray) -> np.ndarray:
+    """Predictive variance summed over outputs, ``x (K, n_x) -> (K,)``."""
+    posterior = approximator.posterior(torch.as_tensor(x, dtype=torch.float64))
+    return posterior.variance.sum(-1).detach().cpu().numpy()
+
+
+def pick_max_variance(candidates: list[Candidate], approximator) -> int:
+    """Index of the candidate with the largest summed variance (the first one if there is
+    no fitted approximator yet)."""
+    if approximator is None or not getattr(approximator, "is_fitted", True) or len(candidates) == 1:
+        return 0
+    return int(np.argmax(summed_variance(approximator, np.stack([c.x for c in candidates]))))
+
+
+class Strategy(ABC):
+    """One start-state selection strategy."""
+
+    name: str = "strategy"
+
+    def observe(self, trajectory: Trajectory, ctx: StrategyContext) -> int:
+        """Grow the pool from a new successful trajectory; returns the number of candidates added."""
+        return 0
+
+    @abstractmethod
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        """The next start state, or None if this strategy has nothing to offer now."""
+
+    def __len__(self) -> int:
+        """Candidates currently waiting (strategies without a pool report 0)."""
+        return 0
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:  # noqa: B027 - stateless strategies keep nothing
+        """Restore what :meth:`state_dict` returned (for resuming a run)."""
+
+
+@dataclass
+class PoolStrategy(Strategy):
+    """A strategy with a candidate pool and the variance-based choice.
+
+    Subclasses implement :meth:`raw_candidates` (states before the feasibility
+    correction, each with the state it was derived from).
+    """
+
+    nu_max: float = 0.7
+    pool: list[Candidate] = field(default_factory=list, init=False, repr=False)
+
+    @abstractmethod
+    def raw_candidates(self, trajectory: Trajectory, ctx: StrategyContext) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``[(x_start (n_x,), x_ref (n_x,)), ...]`` derived from ``trajectory``."""
+
+    def observe(self, trajectory: Trajectory, ctx: StrategyContext) -> int:
+        added = 0
+        for x_start, x_ref in self.raw_candidates(trajectory, ctx):
+            fixed = make_feasible(x_start, x_ref, ctx.state_box, self.nu_max)
+            self.pool.append(Candidate(fixed.x, np.asarray(x_ref, dtype=np.float64), self.name, fixed.how))
+            added += 1
+        return added
+
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        if not self.pool:
+            return None
+        return self.pool.pop(pick_max_variance(self.pool, ctx.approximator))
+
+    def __len__(self) -> int:
+        return len(self.pool)
+
+    def state_dict(self) -> dict:
+        return {"pool": [c.to_dict() for c in self.pool]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.pool = [Candidate.from_dict(d) for d in state.get("pool", [])]
+
+
+def unit(v: np.ndarray) -> np.ndarray | None:
+    """``v / ||v||``, or None for a zero vector."""
+    norm = float(np.linalg.norm(v))
+    return None if norm == 0.0 or not np.isfinite(norm) else v / norm

@@ -1,0 +1,107 @@
+"""Strategies that sample around the user-given start ``x_0``: Halton (eq. 8) and two
+baselines users ask for, uniform sampling in a ball and Latin hypercube sampling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import qmc
+
+from torchtraj.strategies.base import Candidate, Strategy, StrategyContext, unit
+from torchtraj.strategies.feasibility import make_feasible
+
+
+def halton_direction(index: int, dim: int) -> np.ndarray:
+    """Point ``index`` (0-based) of the unscrambled ``dim``-D Halton sequence, mapped from
+    ``[0, 1]^dim`` to ``[-1, 1]^dim`` so that directions cover every orthant."""
+    engine = qmc.Halton(d=dim, scramble=False)
+    if index:
+        engine.fast_forward(index)
+    return 2.0 * engine.random(1)[0] - 1.0
+
+
+def _corrected(x_start, ctx: StrategyContext, name: str, nu_max: float) -> Candidate:
+    fixed = make_feasible(x_start, ctx.x0, ctx.state_box, nu_max)
+    return Candidate(fixed.x, np.asarray(ctx.x0, dtype=np.float64), name, fixed.how)
+
+
+@dataclass
+class HaltonStrategy(Strategy):
+    """``x_0 + mu * h_i / ||h_i||`` for the next Halton point ``h_i``; no variance, no trajectory.
+
+    The sequence starts at ``start_index`` (default 1: point 0 of the unscrambled sequence is
+    the corner ``(-1, ..., -1)`` after mapping); points with ``h_i = 0`` are skipped.
+    """
+
+    mu: float = 0.3
+    start_index: int = 1
+    nu_max: float = 0.7
+    name: str = "halton"
+    index: int = field(default=-1, init=False)
+
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        if self.index < 0:
+            self.index = self.start_index
+        while True:
+            direction = unit(halton_direction(self.index, len(ctx.x0)))
+            self.index += 1
+            if direction is not None:
+                return _corrected(np.asarray(ctx.x0) + self.mu * direction, ctx, self.name, self.nu_max)
+
+    def state_dict(self) -> dict:
+        return {"index": self.index}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.index = int(state.get("index", -1))
+
+
+@dataclass
+class UniformBallStrategy(Strategy):
+    """Baseline: start states drawn uniformly from the ball of ``radius`` around ``x_0``."""
+
+    radius: float = 0.3
+    seed: int = 0
+    nu_max: float = 0.7
+    name: str = "uniform_ball"
+    draws: int = field(default=0, init=False)
+
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        rng = np.random.default_rng([self.seed, self.draws])  # reproducible per draw, resumable
+        self.draws += 1
+        n = len(ctx.x0)
+        direction = unit(rng.standard_normal(n))
+        radius = self.radius * rng.uniform() ** (1.0 / n)
+        return _corrected(np.asarray(ctx.x0) + radius * direction, ctx, self.name, self.nu_max)
+
+    def state_dict(self) -> dict:
+        return {"draws": self.draws}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.draws = int(state.get("draws", 0))
+
+
+@dataclass
+class LatinHypercubeStrategy(Strategy):
+    """Baseline (related work [7]): a Latin hypercube of ``samples`` points in the cube
+    ``x_0 +/- half_width``, taken in turn; a new hypercube is drawn when one is used up."""
+
+    samples: int = 30
+    half_width: float = 0.3
+    seed: int = 0
+    nu_max: float = 0.7
+    name: str = "latin_hypercube"
+    draws: int = field(default=0, init=False)
+
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        block, within = divmod(self.draws, self.samples)
+        points = qmc.LatinHypercube(d=len(ctx.x0), seed=np.random.default_rng([self.seed, block])).random(self.samples)
+        self.draws += 1
+        x = np.asarray(ctx.x0) + self.half_width * (2.0 * points[within] - 1.0)
+        return _corrected(x, ctx, self.name, self.nu_max)
+
+    def state_dict(self) -> dict:
+        return {"draws": self.draws}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.draws = int(state.get("draws", 0))
