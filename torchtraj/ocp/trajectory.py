@@ -9,6 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from torchtraj.errors import ShapeError
+from torchtraj.ocp import interpolation
+
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
@@ -19,6 +22,11 @@ class Trajectory:
     ``dV/dx`` along the trajectory).  ``x_start (n_x,)`` is the requested start.
     A failed solve has ``success=False`` and ``status`` says why; its arrays may be
     empty or hold the solver's last iterate.
+
+    Added by the collocation solver: ``xdot (T, n_x)`` (dynamics on the grid, used by
+    the interpolants), ``degree`` (Radau degree), ``lagrange_cost`` (the integral
+    term of ``cost``) and ``solver_state`` (NLP primal ``w`` and multipliers
+    ``lam_x``, ``lam_g`` for warm starts).
     """
 
     t: np.ndarray
@@ -34,7 +42,67 @@ class Trajectory:
     wall_time: float = 0.0
     method: str = "hermite_simpson"
     settings: dict = field(default_factory=dict)
+    xdot: np.ndarray | None = None
+    degree: int = 3
+    lagrange_cost: float = float("nan")
+    solver_state: dict | None = None
+
+    @classmethod
+    def failed(cls, x_start, n_u: int, status: str, method: str = "hermite_simpson",
+               settings: dict | None = None, degree: int = 3) -> Trajectory:
+        """A failure without an iterate: empty arrays, NaN cost and final time, ``status`` the reason."""
+        x_start = np.asarray(x_start, dtype=np.float64)
+        n_x = x_start.shape[-1]
+        return cls(t=np.zeros(0), x=np.zeros((0, n_x)), u=np.zeros((0, n_u)), costate=np.zeros((0, n_x)),
+                   x_start=x_start, final_time=float("nan"), cost=float("nan"), success=False,
+                   status=status, method=method, settings=dict(settings or {}), degree=degree)
 
     @property
     def n_x(self) -> int:
         return int(self.x_start.shape[-1])
+
+    @property
+    def n_u(self) -> int:
+        return int(self.u.shape[-1])
+
+    @property
+    def points_per_interval(self) -> int:
+        """Grid points per collocation interval: 1, 2 or ``degree`` (trapezoidal, HS, Radau)."""
+        return {"trapezoidal": 1, "hermite_simpson": 2, "radau": self.degree}.get(self.method, 1)
+
+    def _times(self, t) -> tuple[np.ndarray, bool]:
+        if self.t.shape[0] < 2:
+            raise ShapeError(f"trajectory holds no grid to interpolate (status: {self.status})")
+        t = np.asarray(t, dtype=np.float64)
+        if t.ndim > 1:
+            raise ShapeError(f"t: expected a scalar or shape (k,), got {t.shape}")
+        return np.clip(np.atleast_1d(t), self.t[0], self.t[-1]), t.ndim == 0
+
+    def state_at(self, t) -> np.ndarray:
+        """State at ``t`` (scalar -> ``(n_x,)``, ``(k,)`` -> ``(k, n_x)``), clipped to ``[0, t_f]``."""
+        tq, scalar = self._times(t)
+        if self.xdot is None and self.method != "radau":
+            out = np.stack([np.interp(tq, self.t, self.x[:, j]) for j in range(self.x.shape[1])], -1)
+        else:
+            out = interpolation.state_at(self.method, self.points_per_interval, self.t, self.x,
+                                         self.xdot, tq)
+        return out[0] if scalar else out
+
+    def control_at(self, t) -> np.ndarray:
+        """Control at ``t`` (scalar -> ``(n_u,)``, ``(k,)`` -> ``(k, n_u)``)."""
+        tq, scalar = self._times(t)
+        out = interpolation.control_at(self.method, self.points_per_interval, self.t, self.u, tq)
+        return out[0] if scalar else out
+
+    def costate_at(self, t) -> np.ndarray:
+        """Co-state at ``t`` (scalar -> ``(n_x,)``, ``(k,)`` -> ``(k, n_x)``), piecewise linear."""
+        tq, scalar = self._times(t)
+        out = interpolation.costate_at(self.t, self.costate, tq)
+        return out[0] if scalar else out
+
+    def sample(self, n: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``n`` points evenly spaced in time, end points included: ``t (n,), x (n, n_x), u (n, n_u)``."""
+        if int(n) < 2:
+            raise ShapeError(f"sample needs n >= 2 points, got {n}")
+        t = np.linspace(0.0, self.final_time, int(n))
+        return t, self.state_at(t), self.control_at(t)

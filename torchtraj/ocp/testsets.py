@@ -1,0 +1,105 @@
+"""The paper's test sets (``specs/method.md``): seeded start states, solved into a store.
+
+- ``distance_groups``: ``n_per_group`` starts at each Euclidean distance 0.05, 0.1, ..., 0.3
+  from ``x_0`` (uniform random directions in the full state space; a start outside the
+  state box is redrawn), 300 in the paper;
+- ``previous_work``: ``n_total`` starts at distances uniform in [0.1, 0.3] (200 in the paper).
+
+Keys are ``<name>-<index:04d>``; each entry's manifest metadata holds the start, its
+distance and group.  Generation is resumable: keys already in the store are skipped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from torchtraj.box import Box
+from torchtraj.errors import ConfigError
+from torchtraj.ocp.collocation import SolverSpec
+from torchtraj.ocp.parallel import solve_many
+from torchtraj.ocp.store import TrajectoryStore
+from torchtraj.systems import make_system
+
+TESTSETS = ("distance_groups", "previous_work")
+DISTANCES = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
+
+
+def sample_starts(center: np.ndarray, distances: np.ndarray, box: Box, rng: np.random.Generator,
+                  max_draws: int = 10_000) -> np.ndarray:
+    """Starts ``(B, n)`` at ``distances (B,)`` from ``center (n,)`` in uniform random directions,
+    each redrawn until it lies in ``box``."""
+    out = np.empty((len(distances), center.shape[0]))
+    for i, dist in enumerate(distances):
+        for _ in range(max_draws):
+            direction = rng.standard_normal(center.shape[0])
+            x = center + dist * direction / np.linalg.norm(direction)
+            if box.contains(x):
+                out[i] = x
+                break
+        else:
+            raise ConfigError(f"no start at distance {dist} inside the state box after {max_draws} draws")
+    return out
+
+
+def testset_starts(name: str, center, box: Box, n_per_group: int = 50, n_total: int = 200,
+                   seed: int = 0, distances=DISTANCES) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Start states ``(B, n)``, their distances ``(B,)`` and group labels of test set ``name``."""
+    rng = np.random.default_rng(seed)
+    center = np.asarray(center, dtype=np.float64)
+    if name == "distance_groups":
+        dist = np.repeat(np.asarray(distances, dtype=np.float64), int(n_per_group))
+        groups = [f"d{d:g}" for d in dist]
+    elif name == "previous_work":
+        dist = rng.uniform(0.1, 0.3, size=int(n_total))
+        groups = ["uniform_0.1_0.3"] * int(n_total)
+    else:
+        raise ConfigError(f"unknown test set {name!r}; choose one of {list(TESTSETS)}")
+    return sample_starts(center, dist, box, rng), dist, groups
+
+
+def generate_testset(
+    name: str = "distance_groups",
+    out: Path = Path("data/testsets/distance_groups"),
+    n_per_group: int = 50,
+    n_total: int = 200,
+    seed: int = 0,
+    system: str = "manutec_r3",
+    system_config: dict | None = None,
+    method: str = "hermite_simpson",
+    intervals: int = 50,
+    degree: int = 3,
+    ipopt_options: dict | None = None,
+    executor: str = "process",
+    workers: int | None = None,
+    progress: bool = True,
+) -> TrajectoryStore:
+    """Solve test set ``name`` into the store at ``out``; keys already stored are skipped.
+
+    Failed solves are stored too (``success=False`` with the reason), so a rerun does
+    not repeat them; the evaluator filters on ``success``.  Returns the store.
+    """
+    spec = SolverSpec(system=system, system_config=dict(system_config or {}), method=method,
+                      intervals=intervals, degree=degree, ipopt_options=ipopt_options)
+    model = make_system(system, **spec.system_config)
+    problem = model.point_to_point()
+    spec.problem = problem.to_dict()
+    starts, dist, groups = testset_starts(name, problem.x_start, problem.state_box, n_per_group,
+                                          n_total, seed)
+    provenance = {"testset": name, "seed": seed, "n_per_group": n_per_group if name == "distance_groups" else None,
+                  "n_total": n_total if name == "previous_work" else None, "solver": spec.to_dict()}
+    store = TrajectoryStore(out, provenance=provenance)
+    keys = [f"{name}-{i:04d}" for i in range(len(starts))]
+    todo = [i for i, key in enumerate(keys) if key not in store]
+    if not todo:
+        return store
+
+    def save(j: int, traj) -> None:
+        i = todo[j]
+        store.write(keys[i], traj, meta={"index": i, "distance": float(dist[i]), "group": groups[i],
+                                         "x_start": starts[i].tolist()})
+
+    solve_many(spec, starts[todo], executor=executor, workers=workers, progress=progress, on_result=save,
+               desc=f"{name} ({len(keys) - len(todo)} cached)")
+    return store
