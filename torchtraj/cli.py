@@ -1,0 +1,131 @@
+"""The ``torchtraj`` command line, built on Lightning's ``LightningCLI`` (jsonargparse).
+
+    torchtraj fit --config configs/manutec_r3_gp.yaml          # the learning loop
+    torchtraj fit --config configs/manutec_r3_gp.yaml --config configs/scenarios/noAdj.yaml
+    torchtraj evaluate --config configs/evaluate/quickstart.yaml
+    torchtraj testset --config configs/testsets/distance_groups.yaml
+    torchtraj fit --config ... --print_config                   # the full resolved config
+
+Each subcommand is a method of :class:`Workbench` (LightningCLI's "trainer" slot);
+its arguments, and the ``trainer`` and ``model`` groups, form the config.  The
+approximator (``model``), system, transcription (``solver``), strategies, filter and
+executor are chosen with ``class_path``/``init_args``; unknown keys and wrong types
+fail before any work starts.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Literal
+
+from lightning.pytorch.cli import LightningCLI
+
+from approximators import Approximator, DataFilter
+from torchtraj.errors import ConfigError
+from torchtraj.learning.loop import LearningLoop
+from torchtraj.learning.rundir import RunDirectory, atomic_write_bytes
+from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
+from torchtraj.problem import PointToPointProblem
+from torchtraj.strategies import Strategy
+from torchtraj.systems import ControlSystem, system_name
+
+
+class Workbench:
+    """What the subcommands run.  Its arguments are the ``trainer`` group of every config."""
+
+    def __init__(self, run_dir: Path = Path("runs/default"), progress: bool = True,
+                 logger: Literal["csv", "tensorboard", "none"] = "csv", log_level: str = "INFO"):
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        self.logger = logger
+        logging.basicConfig(level=getattr(logging, log_level.upper(), logging.INFO),
+                            format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+    def fit(
+        self,
+        model: Approximator | None = None,
+        datamodule: None = None,
+        system: ControlSystem | None = None,
+        problem: dict | None = None,
+        solver: Transcription | None = None,
+        strategies: list[Strategy] | None = None,
+        data_filter: DataFilter | None = None,
+        budget: int = 30,
+        points_per_trajectory: int = 40,
+        max_failures: int | None = None,
+        simulation: StrategySimulation | None = None,
+    ) -> Path:
+        """Run the learning loop (paper Fig. 1) into ``trainer.run_dir``; resumes an interrupted run.
+
+        Args:
+            model: the approximator (``class_path``: ``approximators.ExactGP``, ``MCDropoutMLP``, ...).
+            system: the control system (``class_path``: ``torchtraj.systems.ManutecR3``, ...).
+            problem: overrides of the system's default point-to-point problem (keys of ``PointToPointProblem``).
+            solver: the transcription (``torchtraj.learning.HermiteSimpson``, ``Trapezoidal``, ``Radau``).
+            strategies: start-state strategies, taking turns in this order.
+            data_filter: training-data filter (default: the approximator's own).
+            budget: number of successful trajectories.
+            points_per_trajectory: data points per trajectory, evenly spaced in time.
+            max_failures: failed solves tolerated before stopping (default: ``budget``).
+            simulation: integrator settings of the simulation and sensitivity strategies.
+        """
+        if model is None:
+            raise ConfigError("fit needs an approximator: set model.class_path (e.g. approximators.ExactGP)")
+        if system is None:
+            raise ConfigError("fit needs a system: set system.class_path (e.g. torchtraj.systems.ManutecR3)")
+        if not strategies:
+            raise ConfigError("fit needs at least one entry in strategies")
+        base = system.point_to_point()
+        resolved = base if not problem else PointToPointProblem.from_dict(problem, base=base)
+        loop = LearningLoop(system, model, list(strategies), self.run_dir, problem=resolved,
+                            solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
+                            points_per_trajectory=points_per_trajectory, max_failures=max_failures,
+                            simulation=simulation, progress=self.progress, logger=self.logger)
+        write_run_info(self.run_dir, system, resolved, loop.fingerprint)
+        result = loop.run()
+        print(f"{result.successes} successful trajectories in {result.attempts} attempts "
+              f"({result.stopped_because}); run directory: {result.run_dir}")
+        return result.run_dir
+
+
+def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> None:
+    """``run.json``: the system and problem a run learned for (what :func:`load_policy` needs)."""
+    info = {"system": system_name(system), "system_config": system.config(), "problem": problem.to_dict(),
+            "fingerprint": fingerprint}
+    atomic_write_bytes(RunDirectory(run_dir).root / "run.json", json.dumps(info, indent=1).encode())
+
+
+class TorchTrajCLI(LightningCLI):
+    """LightningCLI with torchtraj's subcommands and an approximator in the ``model`` slot."""
+
+    def __init__(self, args=None, run: bool = True):
+        super().__init__(trainer_class=Workbench, save_config_callback=None, seed_everything_default=0,
+                         auto_configure_optimizers=False, args=args, run=run)
+
+    @staticmethod
+    def subcommands() -> dict[str, set[str]]:
+        return {"fit": {"model", "datamodule"}}
+
+    def add_core_arguments_to_parser(self, parser) -> None:
+        parser.add_class_arguments(Workbench, "trainer", instantiate=False, sub_configs=True)
+        parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
+
+    def instantiate_trainer(self, **kwargs):
+        return Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+
+    def before_fit(self) -> None:
+        run_dir = Path(self._get(self.config, "trainer")["run_dir"])
+        run_dir.mkdir(parents=True, exist_ok=True)
+        text = self.parser.dump(self.config, skip_none=False)
+        atomic_write_bytes(RunDirectory(run_dir).config, text.encode())
+
+
+def main(args=None) -> None:
+    """Console entry point ``torchtraj``."""
+    TorchTrajCLI(args=args)
+
+
+if __name__ == "__main__":
+    main()

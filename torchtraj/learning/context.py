@@ -1,0 +1,39 @@
+"""The integrators strategies use, built on the batched closed-loop simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from torchtraj.box import Box
+from torchtraj.learning.settings import StrategySimulation
+from torchtraj.simulation import ConstantControl, LearnedPolicy, simulate
+from torchtraj.strategies.base import Flow, Rollout
+from torchtraj.systems import ControlSystem
+
+
+def make_flow(system: ControlSystem, settings: StrategySimulation) -> Flow:
+    """``flow(x (B, n_x), u (B, n_u), dt) -> (B, n_x)``: controls held for ``dt`` (Dormand-Prince)."""
+
+    def flow(x: torch.Tensor, u: torch.Tensor, dt: float) -> torch.Tensor:
+        result = simulate(system, ConstantControl(u), x, float(dt), rtol=settings.flow_rtol,
+                          atol=settings.flow_atol, check_box=False)
+        return result.x_final
+
+    return flow
+
+
+def make_rollout(system: ControlSystem, approximator, control_box: Box, settings: StrategySimulation) -> Rollout:
+    """``rollout(x_start (n_x,), t (K,)) -> x (K', n_x)`` under the approximator's mean (clipped);
+    rows after the simulation left the widened box are dropped (``K' <= K``)."""
+
+    def rollout(x_start: np.ndarray, t: np.ndarray) -> np.ndarray:
+        policy = LearnedPolicy(approximator, control_box)
+        x0 = torch.as_tensor(np.asarray(x_start)[None], dtype=torch.float64)
+        grid = torch.as_tensor(np.asarray(t), dtype=torch.float64)
+        result = simulate(system, policy, x0, float(t[-1]), grid, rtol=settings.rollout_rtol,
+                          atol=settings.rollout_atol)
+        x = result.x[0].cpu().numpy()
+        return x[np.all(np.isfinite(x), axis=1)]
+
+    return rollout

@@ -1,0 +1,237 @@
+"""The iterative learning loop of the paper's Fig. 1.
+
+One iteration: solve the OCP from the current start (warm-started from the nearest
+stored trajectory), store the trajectory, offer its data points to the approximator
+(through the filter) and refit, let every strategy observe the trajectory, and ask
+the combination for the next start.  A failed solve is logged and adds no data.
+
+After each iteration the loop state is saved atomically, so a killed run started
+again with the same settings continues from the last completed iteration; a
+trajectory already in the store is read back instead of solved again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from torchtraj.errors import ConfigError
+from torchtraj.learning.context import make_flow, make_rollout
+from torchtraj.learning.rundir import RunDirectory
+from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
+from torchtraj.ocp.store import TrajectoryStore
+from torchtraj.problem import PointToPointProblem
+from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
+from torchtraj.systems import ControlSystem, system_name
+
+log = logging.getLogger("torchtraj.learning")
+
+
+@dataclass
+class LoopResult:
+    """What a finished (or stopped) run produced."""
+
+    run_dir: Path
+    successes: int
+    attempts: int
+    records: list[dict] = field(default_factory=list)
+    stopped_because: str = ""
+
+
+def _rng_state() -> dict:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def _set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+class LearningLoop:
+    """Learn a policy for ``system`` from optimal trajectories (see the module docstring).
+
+    ``strategy`` is one strategy or a list (combined with :class:`RoundRobin`).
+    ``budget`` successful trajectories; at most ``max_failures`` failed solves (default:
+    ``budget``).  ``points_per_trajectory`` data points per trajectory, evenly spaced in
+    time.  ``data_filter`` overrides the approximator's default filter.
+    """
+
+    def __init__(self, system: ControlSystem, approximator, strategy: Strategy | list[Strategy],
+                 run_dir: str | Path, problem: PointToPointProblem | None = None,
+                 solver: Transcription | None = None, data_filter=None, budget: int = 30,
+                 points_per_trajectory: int = 40, max_failures: int | None = None,
+                 simulation: StrategySimulation | None = None, progress: bool = True,
+                 logger: str = "csv", fingerprint: dict | None = None):
+        if budget < 1:
+            raise ConfigError(f"budget must be at least 1, got {budget}")
+        if points_per_trajectory < 2:
+            raise ConfigError(f"points_per_trajectory must be at least 2, got {points_per_trajectory}")
+        self.system = system
+        self.problem = system.point_to_point() if problem is None else problem
+        self.approximator = approximator
+        self.strategy = RoundRobin(list(strategy)) if isinstance(strategy, (list, tuple)) else strategy
+        self.solver_settings = solver or HermiteSimpson()
+        self.data_filter = data_filter
+        self.budget, self.points = int(budget), int(points_per_trajectory)
+        self.max_failures = int(budget if max_failures is None else max_failures)
+        self.simulation = simulation or StrategySimulation()
+        self.progress, self.logger_name = progress, logger
+        self.dir = RunDirectory(run_dir)
+        self.fingerprint = self._fingerprint(fingerprint)
+
+    # --- identity of a run -------------------------------------------------------------
+    def _fingerprint(self, extra: dict | None) -> str:
+        """Hash of what determines the run's data; resuming with other settings is refused.
+
+        The budget is not part of it: a finished run can be continued with a larger one."""
+        data = {
+            "system": [system_name(self.system), self.system.config()], "problem": self.problem.to_dict(),
+            "solver": self.solver_settings.to_dict(), "points": self.points,
+            "approximator": [type(self.approximator).__name__, getattr(self.approximator, "config", dict)()],
+            "strategy": repr(getattr(self.strategy, "strategies", self.strategy)),
+            "filter": repr(self.data_filter), "extra": extra or {},
+        }
+        return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    # --- pieces ------------------------------------------------------------------------
+    def _context(self) -> StrategyContext:
+        return StrategyContext(
+            x0=self.problem.x_start, state_box=self.problem.state_box, approximator=self.approximator,
+            flow=make_flow(self.system, self.simulation),
+            rollout=make_rollout(self.system, self.approximator, self.problem.control_box, self.simulation),
+        )
+
+    def _make_logger(self):
+        if self.logger_name == "none":
+            return None
+        if self.logger_name == "tensorboard":
+            from lightning.pytorch.loggers import TensorBoardLogger
+
+            return TensorBoardLogger(save_dir=str(self.dir.root), name="lightning_logs")
+        if self.logger_name == "csv":
+            from lightning.pytorch.loggers import CSVLogger
+
+            return CSVLogger(save_dir=str(self.dir.root), name="lightning_logs")
+        raise ConfigError(f"logger must be 'csv', 'tensorboard' or 'none', got {self.logger_name!r}")
+
+    def _load_state(self) -> dict:
+        state = self.dir.load_checkpoint()
+        if state is None:
+            first = Candidate(self.problem.x_start.copy(), self.problem.x_start.copy(), "initial")
+            return {"attempt": 0, "successes": 0, "failures": 0, "candidate": first.to_dict(), "records": [],
+                    "fingerprint": self.fingerprint}
+        if state["fingerprint"] != self.fingerprint:
+            raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
+                              f"{state['fingerprint']} != {self.fingerprint}); use another run_dir")
+        self.strategy.load_state_dict(state["strategy"])
+        if state.get("approximator") is not None:
+            self.approximator.load_state_dict(torch.load(self.dir.root / state["approximator"], weights_only=False))
+        _set_rng_state(state["rng"])
+        log.info("resuming %s at attempt %d (%d successful trajectories)", self.dir.root, state["attempt"],
+                 state["successes"])
+        return state
+
+    # --- the loop ----------------------------------------------------------------------
+    def run(self) -> LoopResult:
+        """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`."""
+        self.dir.root.mkdir(parents=True, exist_ok=True)
+        state = self._load_state()
+        store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
+        trajectories = {key: store.read(key) for key in store.keys()}
+        solver = self.solver_settings.build(self.system, self.problem)
+        ctx = self._context()
+        logger = self._make_logger()
+        bar = tqdm(total=self.budget, initial=state["successes"], desc="trajectories", disable=not self.progress,
+                   dynamic_ncols=True)
+        stopped = "budget reached"
+        try:
+            while state["successes"] < self.budget:
+                if state["failures"] > self.max_failures:
+                    stopped = f"more than {self.max_failures} failed solves"
+                    break
+                if state["candidate"] is None:
+                    stopped = "no candidate start states left"
+                    break
+                record = self._iteration(state, Candidate.from_dict(state["candidate"]), solver, store,
+                                         trajectories, ctx)
+                state["records"].append(record)
+                self._save(state)
+                if logger is not None:
+                    logger.log_metrics({k: v for k, v in record.items() if isinstance(v, (int, float))},
+                                       step=record["attempt"])
+                    logger.save()
+                bar.update(int(record["success"]))
+                bar.set_postfix(strategy=record["strategy"], points=record["n_train"], refresh=False)
+                log.info("attempt %d [%s] %s: %s", record["attempt"], record["strategy"], record["status"],
+                         record["filter"])
+        finally:
+            bar.close()
+            if logger is not None:
+                logger.finalize("success")
+        return LoopResult(self.dir.root, state["successes"], state["attempt"], state["records"], stopped)
+
+    def _iteration(self, state: dict, candidate: Candidate, solver, store, trajectories, ctx) -> dict:
+        attempt = state["attempt"]
+        key = f"attempt_{attempt:04d}"
+        t0 = time.perf_counter()
+        if key in store:  # solved before an interruption: never solve (or store) twice
+            traj = store.read(key)
+        else:
+            traj = solver.solve(candidate.x, warm_start=nearest(trajectories, candidate.x))
+            store.write(key, traj, meta={"attempt": attempt, "strategy": candidate.strategy,
+                                         "correction": candidate.correction})
+        trajectories[key] = traj
+        t_solve = time.perf_counter() - t0
+        record = {"attempt": attempt, "strategy": candidate.strategy, "correction": candidate.correction,
+                  "x_start": json.dumps([round(float(v), 12) for v in candidate.x]), "status": traj.status,
+                  "success": int(traj.success), "solve_time": t_solve, "ipopt_iterations": traj.iterations,
+                  "cost": traj.cost, "final_time": traj.final_time, "offered": 0, "kept": 0,
+                  "filter": "no data (failed solve)", "fit_loss": float("nan"), "fit_time": 0.0}
+        t1 = time.perf_counter()
+        if traj.success:
+            _, x, u = traj.sample(self.points)
+            update = self.approximator.add_data(torch.as_tensor(x), torch.as_tensor(u), self.data_filter)
+            record.update(offered=update.filter.n_offered, kept=update.filter.n_kept, filter=update.filter.summary(),
+                          fit_loss=float(update.fit.loss))
+            state["successes"] += 1
+        else:
+            state["failures"] += 1
+            log.warning("attempt %d from %s failed: %s", attempt, candidate.x.round(4).tolist(), traj.status)
+        t2 = time.perf_counter()
+        added = self.strategy.observe(traj, ctx) if traj.success else 0
+        nxt = self.strategy.propose(ctx)
+        t3 = time.perf_counter()
+        state["candidate"] = None if nxt is None else nxt.to_dict()
+        state["attempt"] = attempt + 1
+        record.update(fit_time=t2 - t1, strategy_time=t3 - t2, candidates_added=added, n_train=self.n_train,
+                      pool_size=len(self.strategy), successes=state["successes"])
+        return record
+
+    @property
+    def n_train(self) -> int:
+        return int(getattr(self.approximator, "n_train", 0) or 0)
+
+    def _save(self, state: dict) -> None:
+        t0 = time.perf_counter()
+        attempt = state["attempt"] - 1
+        if getattr(self.approximator, "is_fitted", False):
+            approx_state = self.approximator.state_dict()
+            path = self.dir.approximator_at(attempt)
+            self.dir.save_torch(approx_state, path)
+            self.dir.save_torch(approx_state, self.dir.latest_approximator)
+            state["approximator"] = str(path.relative_to(self.dir.root))
+        state["strategy"] = self.strategy.state_dict()
+        state["rng"] = _rng_state()
+        state["records"][-1]["bookkeeping_time"] = time.perf_counter() - t0
+        self.dir.save_torch(state, self.dir.checkpoint)
+        self.dir.write_log(state["records"])

@@ -1,0 +1,94 @@
+"""Everything a learning run produces lives under one directory:
+
+    run_dir/
+      config.yaml              resolved configuration (written by the CLI)
+      trajectories/            TrajectoryStore: one file per attempt (failed solves too)
+      approximators/           the approximator after every iteration (attempt_0007.pt, ...)
+      approximator.pt          the latest approximator (what load_policy reads)
+      checkpoint.pt            loop state after the last completed iteration (for resuming)
+      log.csv                  per-iteration log
+      lightning_logs/          metrics through Lightning's loggers (one version per session)
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from torchtraj.errors import StoreError
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and a rename (never half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class RunDirectory:
+    """Paths and atomic I/O of one run directory."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    @property
+    def trajectories(self) -> Path:
+        return self.root / "trajectories"
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.root / "checkpoint.pt"
+
+    @property
+    def latest_approximator(self) -> Path:
+        return self.root / "approximator.pt"
+
+    def approximator_at(self, attempt: int) -> Path:
+        return self.root / "approximators" / f"attempt_{attempt:04d}.pt"
+
+    @property
+    def config(self) -> Path:
+        return self.root / "config.yaml"
+
+    @property
+    def log(self) -> Path:
+        return self.root / "log.csv"
+
+    def save_torch(self, obj, path: Path) -> None:
+        buffer = io.BytesIO()
+        torch.save(obj, buffer)
+        atomic_write_bytes(path, buffer.getvalue())
+
+    def load_checkpoint(self) -> dict | None:
+        if not self.checkpoint.exists():
+            return None
+        try:
+            return torch.load(self.checkpoint, weights_only=False)
+        except Exception as exc:  # noqa: BLE001 - any unpickling problem means a damaged file
+            raise StoreError(f"{self.checkpoint}: unreadable checkpoint ({exc})") from exc
+
+    def write_log(self, records: list[dict]) -> None:
+        if not records:
+            return
+        fields: list[str] = []
+        for record in records:
+            fields += [k for k in record if k not in fields]
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(records)
+        atomic_write_bytes(self.log, buffer.getvalue().encode())
