@@ -1,0 +1,44 @@
+"""Uncertainty-aware approximators of the control policy: one interface, three backends.
+
+``Approximator`` maps states ``(n, n_x)`` to a ``Posterior`` over controls
+``(n, n_u)`` (mean and epistemic variance).  Backends: ``ExactGP`` (GPyTorch),
+``MCDropoutMLP`` and ``DeepEnsemble`` (Lightning).  Filters for the training
+data live in :mod:`approximators.filters`.
+"""
+
+from approximators.base import Approximator, FitReport, UpdateReport
+from approximators.data import TrainingDataModule
+from approximators.ensemble import DeepEnsemble
+from approximators.filters import (
+    DataFilter,
+    DistanceFilter,
+    FilterResult,
+    KeepAll,
+    PivotedCholeskyFilter,
+    QRFilter,
+    make_filter,
+)
+from approximators.gp import ExactGP
+from approximators.mc_dropout import MCDropoutMLP
+from approximators.posterior import Posterior
+
+BACKENDS = {"gp": ExactGP, "mc_dropout": MCDropoutMLP, "ensemble": DeepEnsemble}
+
+__all__ = [
+    "Approximator",
+    "BACKENDS",
+    "DataFilter",
+    "DeepEnsemble",
+    "DistanceFilter",
+    "ExactGP",
+    "FilterResult",
+    "FitReport",
+    "KeepAll",
+    "MCDropoutMLP",
+    "PivotedCholeskyFilter",
+    "Posterior",
+    "QRFilter",
+    "TrainingDataModule",
+    "UpdateReport",
+    "make_filter",
+]

@@ -1,0 +1,415 @@
+"""The abstract uncertainty-aware approximator: states ``(n, n_x)`` -> posterior over controls ``(n, n_u)``.
+
+Modelled on BoTorch's model/posterior split.  A backend implements the
+normalised-space hooks (``_fit``, ``_posterior``, ``_predict_mean``,
+``_model_state`` / ``_load_model_state``); this base class does validation,
+input/output standardisation, dtype/device handling, the training-set
+bookkeeping and (de)serialisation.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import tempfile
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import torch
+
+from approximators.filters import DataFilter, FilterResult, KeepAll, filter_from_config
+from approximators.normalization import Standardizer
+from approximators.posterior import Posterior
+from torchtraj.errors import ConfigError, DeviceError, NotFittedError, ShapeError, StoreError
+from torchtraj.validation import as_tensor, check_finite
+
+FORMAT = "torchtraj-approximator"
+FORMAT_VERSION = 1
+_DTYPES = {"float64": torch.float64, "float32": torch.float32}
+
+
+@dataclass(frozen=True)
+class FitReport:
+    """What one ``fit`` did.
+
+    ``loss`` is the backend's final training objective in standardised units
+    (GP: negative marginal log likelihood per point, summed over outputs;
+    MLPs: mean squared error), ``iterations`` optimiser iterations (GP) or
+    epochs (MLPs), ``val_loss`` the best validation loss where a split exists.
+    """
+
+    loss: float
+    iterations: int
+    wall_time: float
+    n_points: int
+    val_loss: float | None = None
+    warm_start: bool = False
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class UpdateReport:
+    """Result of :meth:`Approximator.add_data`: the filter's decision and the refit."""
+
+    filter: FilterResult
+    fit: FitReport
+
+    def summary(self) -> str:
+        return f"{self.filter.summary()}; refit in {self.fit.wall_time:.2f} s on {self.fit.n_points} points"
+
+
+def parse_dtype(name: str) -> torch.dtype:
+    """``"float64"`` / ``"float32"`` -> torch dtype (:class:`ConfigError` otherwise)."""
+    if name not in _DTYPES:
+        raise ConfigError(f"dtype must be one of {sorted(_DTYPES)}, got {name!r}")
+    return _DTYPES[name]
+
+
+class Approximator(ABC):
+    """Maps states ``x (n, n_x)`` to a :class:`Posterior` over controls ``(n, n_u)``.
+
+    ``n_inputs`` / ``n_outputs`` are inferred on the first :meth:`fit`.
+    Standardisation of inputs and outputs is fitted on the training data and
+    saved with the approximator; means and variances come back in output
+    units.  Computation runs in the approximator's ``dtype`` (float64 by
+    default) on the device of the last input; results follow the input's
+    dtype and device.
+    """
+
+    #: whether the backend needs the whole training set at once (exact GP) or trains on minibatches
+    needs_full_batch: ClassVar[bool] = False
+
+    def __init__(self, *, seed: int = 0, dtype: str = "float64", data_filter: DataFilter | None = None) -> None:
+        self.seed = int(seed)
+        self.dtype = str(dtype)
+        self._dtype = parse_dtype(self.dtype)
+        if data_filter is not None and not isinstance(data_filter, DataFilter):
+            raise ConfigError(f"data_filter must be a DataFilter or None, got {type(data_filter).__name__}")
+        self.data_filter = data_filter
+        self._n_inputs: int | None = None
+        self._n_outputs: int | None = None
+        self._x_train: torch.Tensor | None = None
+        self._u_train: torch.Tensor | None = None
+        self._x_norm: Standardizer | None = None
+        self._u_norm: Standardizer | None = None
+        self._fitted = False
+        self._n_fits = 0
+        self._device = torch.device("cpu")
+
+    # ------------------------------------------------------------------ backend hooks
+    @abstractmethod
+    def _init_args(self) -> dict[str, Any]:
+        """Backend constructor arguments (primitives only), without ``seed``/``dtype``/``data_filter``."""
+
+    @abstractmethod
+    def _fit(self, xn: torch.Tensor, un: torch.Tensor, warm: bool) -> FitReport:
+        """Fit on standardised ``xn (N, n_x)``, ``un (N, n_u)``; ``warm`` if fitted before."""
+
+    @abstractmethod
+    def _posterior(self, xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, Any]:
+        """Standardised ``xn (n, n_x)`` -> ``(mean (n, n_u), var (n, n_u), sampler or None)``.
+
+        The sampler maps ``num`` to standardised samples ``(num, n, n_u)``.
+        """
+
+    def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
+        """Standardised ``xn (n, n_x)`` -> standardised mean ``(n, n_u)``; override for a fast path."""
+        return self._posterior(xn)[0]
+
+    @abstractmethod
+    def _model_state(self) -> dict[str, Any]:
+        """Everything beyond data/normalisation needed to restore the fitted model (CPU tensors)."""
+
+    @abstractmethod
+    def _load_model_state(self, state: dict[str, Any]) -> None:
+        """Restore from :meth:`_model_state` (training data and normalisers are already set)."""
+
+    def _move(self, device: torch.device) -> None:  # noqa: B027 - optional hook
+        """Move backend tensors/modules to ``device``."""
+
+    def _default_filter(self) -> DataFilter:
+        """Filter used by :meth:`add_data` when neither the call nor the constructor names one."""
+        return KeepAll()
+
+    def kernel_matrix(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor | None:
+        """Kernel ``(B, N1, N2)`` of the fitted model between raw inputs, or ``None`` (no kernel).
+
+        Kernel-based filters fall back to a default kernel when this is ``None``.
+        """
+        return None
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_inputs(self) -> int | None:
+        return self._n_inputs
+
+    @property
+    def n_outputs(self) -> int | None:
+        return self._n_outputs
+
+    @property
+    def is_fitted(self) -> bool:
+        return self._fitted
+
+    @property
+    def n_train(self) -> int:
+        return 0 if self._x_train is None else int(self._x_train.shape[0])
+
+    @property
+    def training_data(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(x (N, n_x), u (N, n_u))`` the model was last fitted on, in raw units."""
+        if self._x_train is None:
+            return None
+        return self._x_train, self._u_train
+
+    @property
+    def device(self) -> torch.device:
+        return self._device
+
+    def config(self) -> dict[str, Any]:
+        """Constructor arguments that rebuild this approximator (jsonargparse-style values)."""
+        cfg = dict(self._init_args())
+        cfg["seed"] = self.seed
+        cfg["dtype"] = self.dtype
+        cfg["data_filter"] = None if self.data_filter is None else self.data_filter.to_config()
+        return cfg
+
+    # ------------------------------------------------------------------ validation
+    def _check_pair(self, x, u) -> tuple[torch.Tensor, torch.Tensor]:
+        x = as_tensor(x, "x")
+        u = as_tensor(u, "u")
+        if x.ndim != 2:
+            raise ShapeError(f"x: expected shape (N, n_x), got {tuple(x.shape)}")
+        if u.ndim != 2:
+            raise ShapeError(f"u: expected shape (N, n_u), got {tuple(u.shape)}")
+        if x.shape[0] != u.shape[0]:
+            raise ShapeError(f"x has {x.shape[0]} rows but u has {u.shape[0]}")
+        if x.shape[0] == 0 or x.shape[1] == 0 or u.shape[1] == 0:
+            raise ShapeError(f"empty training data: x {tuple(x.shape)}, u {tuple(u.shape)}")
+        if x.device != u.device:
+            raise DeviceError(f"u is on {u.device} but x is on {x.device}")
+        if self._n_inputs is not None and x.shape[1] != self._n_inputs:
+            raise ShapeError(f"x: this approximator has n_inputs={self._n_inputs}, got {tuple(x.shape)}")
+        if self._n_outputs is not None and u.shape[1] != self._n_outputs:
+            raise ShapeError(f"u: this approximator has n_outputs={self._n_outputs}, got {tuple(u.shape)}")
+        check_finite(x, "x")
+        check_finite(u, "u")
+        return x.to(self._dtype), u.to(self._dtype)
+
+    def _prepare_input(self, x) -> tuple[torch.Tensor, torch.dtype, torch.device]:
+        if not self._fitted:
+            raise NotFittedError(f"{type(self).__name__} is not fitted; call fit(x, u) first")
+        x = as_tensor(x, "x")
+        if x.ndim != 2 or x.shape[1] != self._n_inputs:
+            raise ShapeError(f"x: expected shape (n, {self._n_inputs}), got {tuple(x.shape)}")
+        check_finite(x, "x")
+        if x.device != self._device:
+            self.to(x.device)
+        return self._x_norm.transform(x.to(self._dtype)), x.dtype, x.device
+
+    # ------------------------------------------------------------------ public API
+    def fit(self, x, u) -> FitReport:
+        """Fit to training pairs ``x (N, n_x)``, ``u (N, n_u)`` (replacing earlier data).
+
+        Refits are warm-started where the backend supports it.  Returns a :class:`FitReport`.
+        """
+        x, u = self._check_pair(x, u)
+        if x.device != self._device:
+            self.to(x.device)
+        dims = self._n_inputs, self._n_outputs
+        self._n_inputs, self._n_outputs = int(x.shape[1]), int(u.shape[1])
+        x_norm, u_norm = Standardizer.fit(x), Standardizer.fit(u)
+        try:
+            report = self._fit(x_norm.transform(x), u_norm.transform(u), self._fitted)
+        except BaseException:
+            self._n_inputs, self._n_outputs = dims  # the previous model (if any) is left intact
+            raise
+        self._x_train, self._u_train = x.clone(), u.clone()
+        self._x_norm, self._u_norm = x_norm, u_norm
+        self._fitted = True
+        self._n_fits += 1
+        self._after_fit()
+        return report
+
+    def _after_fit(self) -> None:  # noqa: B027 - optional hook
+        """Called once data and normalisers are in place after a fit (e.g. to build caches)."""
+
+    def add_data(self, x_new, u_new, data_filter: DataFilter | None = None) -> UpdateReport:
+        """Offer new pairs ``x_new (M, n_x)``, ``u_new (M, n_u)``, filter the combined set, refit.
+
+        The filter (argument, else the constructor's ``data_filter``, else the
+        backend default: QR for the exact GP, none for MLPs) sees the current
+        model's kernel and may also drop earlier points.
+        """
+        x_new, u_new = self._check_pair(x_new, u_new)
+        flt = data_filter or self.data_filter or self._default_filter()
+        if self._x_train is None:
+            x_old = x_new.new_zeros((0, x_new.shape[1]))
+            u_old = u_new.new_zeros((0, u_new.shape[1]))
+        else:
+            x_old, u_old = self._x_train.to(x_new.device), self._u_train.to(x_new.device)
+        result = flt.select(x_old, x_new, kernel=self)
+        keep = result.keep.to(x_new.device)
+        x_all, u_all = torch.cat([x_old, x_new]), torch.cat([u_old, u_new])
+        report = self.fit(x_all[keep], u_all[keep])
+        return UpdateReport(result, report)
+
+    def posterior(self, x, *, grad: bool = False) -> Posterior:
+        """Posterior at ``x (n, n_x)``: ``mean``, ``variance (n, n_u)`` in output units, dtype/device of ``x``."""
+        xn, dtype, device = self._prepare_input(x)
+        with torch.set_grad_enabled(grad):
+            mean, var, sampler = self._posterior(xn)
+            mean = self._u_norm.inverse(mean).to(dtype)
+            var = self._u_norm.inverse_variance(var.clamp_min(0.0)).to(dtype)
+        wrapped = None
+        if sampler is not None:
+            u_norm = self._u_norm
+
+            def wrapped(num: int) -> torch.Tensor:
+                with torch.set_grad_enabled(grad):
+                    return u_norm.inverse(sampler(num)).to(dtype)
+
+        return Posterior(mean, var, wrapped)
+
+    def predict_mean(self, x, *, grad: bool = False) -> torch.Tensor:
+        """Posterior mean ``(n, n_u)`` at ``x (n, n_x)``: the policy; no autograd graph unless ``grad``."""
+        xn, dtype, _ = self._prepare_input(x)
+        with torch.set_grad_enabled(grad):
+            return self._u_norm.inverse(self._predict_mean(xn)).to(dtype)
+
+    def to(self, device) -> Approximator:
+        """Move the approximator (data, normalisers, model) to ``device``; returns ``self``."""
+        device = torch.device(device)
+        if self._x_train is not None:
+            self._x_train, self._u_train = self._x_train.to(device), self._u_train.to(device)
+        if self._x_norm is not None:
+            self._x_norm, self._u_norm = self._x_norm.to(device), self._u_norm.to(device)
+        self._device = device
+        self._move(device)
+        return self
+
+    # ------------------------------------------------------------------ serialisation
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to rebuild the approximator: config, data, normalisers, model (CPU tensors)."""
+        cls = type(self)
+        state: dict[str, Any] = {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "class_path": f"{cls.__module__}.{cls.__qualname__}",
+            "config": self.config(),
+            "fitted": self._fitted,
+            "n_fits": self._n_fits,
+            "n_inputs": self._n_inputs,
+            "n_outputs": self._n_outputs,
+        }
+        if self._fitted:
+            state["x_train"] = self._x_train.detach().cpu().clone()
+            state["u_train"] = self._u_train.detach().cpu().clone()
+            state["x_norm"] = self._x_norm.state()
+            state["u_norm"] = self._u_norm.state()
+            state["model"] = self._model_state()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from :meth:`state_dict`, configuration included (the current one is replaced)."""
+        _check_state(state)
+        cls = type(self)
+        if state["class_path"] != f"{cls.__module__}.{cls.__qualname__}":
+            raise StoreError(f"state is for {state['class_path']}, not {cls.__module__}.{cls.__qualname__}")
+        device = self._device
+        type(self).__init__(self, **_decode_config(state["config"]))
+        self._n_inputs, self._n_outputs = state["n_inputs"], state["n_outputs"]
+        self._n_fits = int(state.get("n_fits", 0))
+        if state["fitted"]:
+            self._x_train = state["x_train"].to(self._dtype)
+            self._u_train = state["u_train"].to(self._dtype)
+            self._x_norm = Standardizer.from_state(state["x_norm"])
+            self._u_norm = Standardizer.from_state(state["u_norm"])
+            self._load_model_state(state["model"])
+            self._fitted = True
+            self._after_fit()
+        if device.type != "cpu":
+            self.to(device)
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, Any]) -> Approximator:
+        """Build the approximator a :meth:`state_dict` describes (its own class, found by import path)."""
+        _check_state(state)
+        klass = _import_class(state["class_path"])
+        if not issubclass(klass, cls):
+            raise StoreError(f"stored approximator is a {state['class_path']}, not a {cls.__name__}")
+        obj = klass(**_decode_config(state["config"]))
+        obj.load_state_dict(state)
+        return obj
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write :meth:`state_dict` to ``path`` atomically (``torch.save``); returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            torch.save(self.state_dict(), tmp)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Approximator:
+        """Read an approximator written by :meth:`save` (any backend when called on ``Approximator``)."""
+        path = Path(path)
+        if not path.is_file():
+            raise StoreError(f"{path}: no such approximator file")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # truncated / not a torch file
+            raise StoreError(f"{path}: not a readable approximator file ({exc})") from exc
+        if not isinstance(state, dict):
+            raise StoreError(f"{path}: not an approximator file")
+        try:
+            return cls.from_state_dict(state)
+        except StoreError as exc:
+            raise StoreError(f"{path}: {exc}") from exc
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self._init_args().items())
+        fitted = f", fitted on {self.n_train} points" if self._fitted else ""
+        return f"{type(self).__name__}({args}){fitted}"
+
+
+def _check_state(state: Any) -> None:
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise StoreError("not a torchtraj approximator state")
+    if state.get("version") != FORMAT_VERSION:
+        raise StoreError(f"unsupported approximator state version {state.get('version')}")
+    for key in ("class_path", "config", "fitted"):
+        if key not in state:
+            raise StoreError(f"approximator state lacks {key!r}")
+
+
+def _decode_config(config: dict[str, Any]) -> dict[str, Any]:
+    config = dict(config)
+    if config.get("data_filter") is not None:
+        config["data_filter"] = filter_from_config(config["data_filter"])
+    return config
+
+
+def _import_class(class_path: str) -> type:
+    module_name, _, name = class_path.rpartition(".")
+    try:
+        klass = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise StoreError(f"cannot import approximator class {class_path!r}") from exc
+    if not (isinstance(klass, type) and issubclass(klass, Approximator)):
+        raise StoreError(f"{class_path!r} is not an Approximator")
+    return klass
+
+
+def timed() -> float:
+    """Monotonic wall clock, for FitReport.wall_time."""
+    return time.perf_counter()

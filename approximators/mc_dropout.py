@@ -1,0 +1,97 @@
+"""MC-dropout MLP backend (Gal and Ghahramani): dropout in training and over ``T`` passes at prediction."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from approximators.filters import DataFilter
+from approximators.neural import NeuralApproximator
+from torchtraj.errors import ConfigError
+
+
+class MCDropoutMLP(NeuralApproximator):
+    """MLP with dropout after every hidden layer; the posterior is the mean and variance of ``num_samples`` passes.
+
+    Prediction uses ``num_samples`` fixed dropout masks drawn once per fit
+    from ``seed`` (each mask is one sampled sub-network shared by all
+    inputs), so ``predict_mean`` is a deterministic, smooth function of the
+    state that does not depend on the batch it is evaluated in, and a
+    reloaded model predicts identically.  ``variance`` is the sample variance
+    of the passes (epistemic only; no aleatoric ``1/tau`` term).
+    ``Posterior.sample`` draws fresh masks.
+
+    Args:
+        width, depth, activation: hidden layers (activation in ``relu``, ``tanh``,
+            ``silu`` (default, smooth), ``gelu``, ``elu``, ``softplus``).
+        dropout: dropout rate in ``(0, 1)``.
+        num_samples: stochastic passes ``T`` forming the posterior (default 50).
+        lr, weight_decay, batch_size, max_epochs: Adam minibatch training.
+        patience: early-stopping patience in epochs on the validation split (0: off).
+        val_fraction: share of the data held out for validation/early stopping.
+        warm_start: start a refit from the previous weights instead of a fresh seeded initialisation.
+        progress: show Lightning's progress bar.
+        accelerator: Lightning accelerator, ``"auto"`` follows the data's device.
+        data_filter: filter :meth:`add_data` applies (default: none).
+        seed: fixes initialisation, batch order, training dropout and prediction masks.
+        dtype: ``"float64"`` (default) or ``"float32"``.
+    """
+
+    def __init__(
+        self,
+        width: int = 64,
+        depth: int = 3,
+        activation: str = "silu",
+        dropout: float = 0.1,
+        num_samples: int = 50,
+        lr: float = 1e-3,
+        weight_decay: float = 1e-6,
+        batch_size: int = 256,
+        max_epochs: int = 1000,
+        patience: int = 50,
+        val_fraction: float = 0.1,
+        warm_start: bool = False,
+        progress: bool = False,
+        accelerator: str = "auto",
+        data_filter: DataFilter | None = None,
+        seed: int = 0,
+        dtype: str = "float64",
+    ) -> None:
+        if not 0.0 < dropout < 1.0:
+            raise ConfigError(f"MCDropoutMLP: dropout must lie in (0, 1), got {dropout}")
+        if int(num_samples) < 2:
+            raise ConfigError(f"MCDropoutMLP: num_samples must be >= 2, got {num_samples}")
+        super().__init__(
+            width=width, depth=depth, activation=activation, dropout=dropout, members=1, lr=lr,
+            weight_decay=weight_decay, batch_size=batch_size, max_epochs=max_epochs, patience=patience,
+            val_fraction=val_fraction, warm_start=warm_start, progress=progress, accelerator=accelerator,
+            data_filter=data_filter, seed=seed, dtype=dtype,
+        )
+        self.dropout = float(dropout)
+        self.num_samples = int(num_samples)
+        self._masks: list[torch.Tensor] | None = None
+
+    def _init_args(self) -> dict[str, Any]:
+        return {**self._common_args(), "dropout": self.dropout, "num_samples": self.num_samples}
+
+    def _on_new_network(self) -> None:
+        gen = torch.Generator().manual_seed(self.seed + 7919)
+        self._masks = self._net.sample_masks(self.num_samples, gen)
+
+    def _passes(self, xn: torch.Tensor) -> torch.Tensor:
+        """``(T, n, n_u)`` standardised outputs of the fixed-mask passes."""
+        return self._net(xn, masks=self._masks)
+
+    def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
+        return self._passes(xn).mean(dim=0)
+
+    def _posterior(self, xn: torch.Tensor):
+        out = self._passes(xn)
+        gen = torch.Generator().manual_seed(self.seed + 1)
+        net = self._net
+
+        def sampler(num: int) -> torch.Tensor:
+            return net(xn, masks=net.sample_masks(num, gen))
+
+        return out.mean(dim=0), out.var(dim=0, correction=1), sampler
