@@ -118,6 +118,10 @@ def design_lqr_pi(
         raise ConfigError(f"the CARE of the augmented system has no stabilising solution: {exc}") from exc
     K_aug = np.linalg.solve(R, B_aug.T @ P)
     eig = np.linalg.eigvals(A_aug - B_aug @ K_aug)
+    if not (np.all(np.isfinite(P)) and np.all(eig.real < 0)):
+        raise ConfigError(
+            "the CARE of the augmented system has no stabilising solution (closed-loop eigenvalues "
+            f"with real parts up to {np.max(eig.real):.3g}); is the augmented pair stabilisable?")
     design = LQRDesign(A=A, B=B, A_aug=A_aug, B_aug=B_aug, Q_aug=Q_aug, R=R, P=P,
                        K=K_aug[:, :n_x], K_i=K_aug[:, n_x:], eigenvalues=eig)
     controller = LQRPIController(design.K, design.K_i, x_goal, u_goal, joints,

@@ -102,7 +102,15 @@ def _grid(t_eval, t_final: torch.Tensor, kw: dict) -> torch.Tensor:
     check_finite(grid, "t_eval")
     if grid.shape[1] and (bool((grid[:, 1:] < grid[:, :-1]).any()) or bool((grid[:, 0] < 0).any())):
         raise ConfigError("t_eval must be non-negative and sorted (non-decreasing) along each row")
-    return grid.contiguous()
+    return grid.clone()
+
+
+def _along_step(step, t0: torch.Tensor, h: torch.Tensor, s_cap: torch.Tensor, sel: torch.Tensor):
+    """``state_at(tk, pos)`` on the dense output of ``step`` for rows ``sel`` (starts ``t0``, sizes ``h``)."""
+    def state_at(tk, pos):
+        s = torch.minimum(((tk - t0[pos]) / h[pos]).clamp(0.0, 1.0), s_cap[pos])
+        return step.interpolate(s, sel[pos])
+    return state_at
 
 
 def simulate(
@@ -246,18 +254,34 @@ def simulate(
         closest_d[sel_rows[better]] = d[better]
         closest_t[sel_rows[better]] = tt[better]
 
-    def record_grid(tk_rows, y_k, tk, mm):
-        """Write grid points (rows ``tk_rows`` of the full batch) from states ``y_k``."""
-        u_k = control(tk, y_k, mm)
-        kk = next_k[tk_rows]
+    def fill_grid(r: torch.Tensor, t_hi: torch.Tensor, state_at, mm: torch.Tensor):
+        """Write all pending grid points ``<= t_hi (m,)`` of full-batch rows ``r (m,)``.
+
+        ``state_at(tk (n,), pos (n,)) -> y (n, n_y)`` gives the state at time ``tk`` for
+        position ``pos`` in ``r``; ``mm (m,)`` are the modes in force.
+        """
+        if not K or not r.numel():
+            return
+        k0 = next_k[r]
+        k1 = torch.searchsorted(grid.index_select(0, r), t_hi.unsqueeze(-1), right=True).squeeze(-1)
+        counts = (k1 - k0).clamp_min(0)
+        total = int(counts.sum())
+        if not total:
+            return
+        pos = torch.repeat_interleave(torch.arange(r.shape[0], device=r.device), counts)
+        starts = torch.cumsum(counts, 0) - counts
+        kk = k0[pos] + torch.arange(total, device=r.device) - starts[pos]
+        rr = r[pos]
+        tk = grid[rr, kk]
+        y_k = state_at(tk, pos)
         x_k, aux_k = split(y_k)
-        out_x[tk_rows, kk] = x_k
-        out_aux[tk_rows, kk] = aux_k
-        out_u[tk_rows, kk] = u_k
-        out_mode[tk_rows, kk] = mm
+        out_x[rr, kk] = x_k
+        out_aux[rr, kk] = aux_k
+        out_u[rr, kk] = control(tk, y_k, mm[pos])
+        out_mode[rr, kk] = mm[pos]
         if with_cost:
-            out_cost[tk_rows, kk] = y_k[:, -1]
-        next_k[tk_rows] = kk + 1
+            out_cost[rr, kk] = y_k[:, -1]
+        next_k[r] = torch.maximum(k0, k1)
 
     def finish(sel: torch.Tensor, codes: torch.Tensor):
         """Finish working-set positions ``sel`` with event ``codes``."""
@@ -268,14 +292,7 @@ def simulate(
         mode_final[r] = mode[sel]
         u_final[r] = control(t[sel], y[sel], mode[sel]) if torch.isfinite(y[sel]).all() else nan
         # grid points at exactly the event time get the final state
-        while True:
-            kk = next_k[r]
-            pend = kk < K
-            pend[pend.clone()] = grid[r[pend], kk[pend]] <= t[sel][pend]
-            if not bool(pend.any()):
-                break
-            s = sel[pend]
-            record_grid(r[pend], y[s], t[s], mode[s])
+        fill_grid(r, t[sel], lambda tk, pos: y[sel][pos], mode[sel])
 
     def keep(mask: torch.Tensor):
         nonlocal rows, mode, y, t, f, h, rejected_last
@@ -309,13 +326,7 @@ def simulate(
         finish(ended.nonzero().squeeze(1), start_code[ended])
         keep(~ended)
     # grid points at t = 0
-    while K and rows.numel():
-        kk = next_k[rows]
-        pend = kk < K
-        pend[pend.clone()] = grid[rows[pend], kk[pend]] <= 0
-        if not bool(pend.any()):
-            break
-        record_grid(rows[pend], y[pend], t[pend], mode[pend])
+    fill_grid(rows, t, lambda tk, pos: y[pos], mode)
 
     # ---- initial step size (Hairer, Norsett & Wanner; as scipy) -------------------
     if rows.numel():
@@ -355,7 +366,7 @@ def simulate(
             bar.update(int(over.sum()))
             keep(~over)
             continue
-        last = h >= te - t
+        last = h * (1 + 1e-9) >= te - t  # tolerate round-off in t, so no sliver of a last step
         h_try = torch.where(last, te - t, h)
         step = stepper(make_rhs(mode), t, y, f, h_try, rows)
         n_fev[rows] += step.n_fev
@@ -419,19 +430,7 @@ def simulate(
                 t1[fi], y1[fi], s_end[fi] = te_f, ye, hi_s
             # dense output on the grid for accepted rows, before any transition
             r_acc = rows[acc]
-            while K:
-                kk = next_k[r_acc]
-                pend = kk < K
-                pend[pend.clone()] = grid[r_acc[pend], kk[pend]] <= t1[pend]
-                if not bool(pend.any()):
-                    break
-                pi = pend.nonzero().squeeze(1)
-                sel_p = acc[pi]
-                tk = grid[r_acc[pi], kk[pi]]
-                s = ((tk - t[sel_p]) / h_try[sel_p]).clamp(0.0, 1.0)
-                s = torch.minimum(s, s_end[pi])
-                y_k = step.interpolate(s, sel_p)
-                record_grid(r_acc[pi], y_k, tk, mode[sel_p])
+            fill_grid(r_acc, t1, _along_step(step, t[acc], h_try[acc], s_end, acc), mode[acc])
             # commit the accepted step
             t[acc], y[acc], f[acc] = t1, y1, f1
             n_steps[r_acc] += 1
@@ -445,6 +444,10 @@ def simulate(
                 ti = acc[trans]
                 x, aux = split(y[ti])
                 aux, new_mode, failed = policy.transition(t[ti], x, aux, mode[ti], torch.ones_like(trans[trans]))
+                again = (policy.guard(t[ti], x, aux, new_mode) >= 0) & ~failed
+                if bool(again.any()):  # the new mode's guard holds at once (e.g. outside the PI region)
+                    aux, new_mode, failed2 = policy.transition(t[ti], x, aux, new_mode, again)
+                    failed = failed | (failed2 & again)
                 y[ti] = torch.cat([x, aux, y[ti, n_x + n_aux:]], -1)
                 mode[ti] = new_mode
                 first = torch.isnan(switch_time[rows[ti]]) & ~failed

@@ -1,0 +1,108 @@
+"""LQR-designed PI controller: Riccati optimality on the double integrator, Manutec r3 stabilisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.integrate import simpson
+
+from torchtraj.errors import ConfigError, ShapeError
+from torchtraj.simulation import LinearFeedback, LQRPIController, design_lqr_pi, simulate
+from torchtraj.systems import DoubleIntegrator, ManutecR3
+
+F64 = torch.float64
+
+
+def _lqr_cost(system, controller, x0, Q_x, Q_u, Q_i, t_final=40.0):
+    """Infinite-horizon cost of the PI law from ``x0`` (z(0) = 0) by simulation and Simpson's rule."""
+    grid = torch.linspace(0, t_final, 8001, dtype=F64)
+    res = simulate(system, controller, torch.tensor(x0).unsqueeze(0), t_final, grid, check_box=False)
+    x, u, z = (v[0].numpy() for v in (res.x, res.u, res.aux))
+    dx, du = x - controller.x_goal.numpy(), u - controller.u_goal.numpy()
+    integrand = (np.einsum("ti,ij,tj->t", dx, Q_x, dx) + np.einsum("ti,ij,tj->t", du, Q_u, du)
+                 + np.einsum("ti,ij,tj->t", z, Q_i, z))
+    return simpson(integrand, x=grid.numpy())
+
+
+def test_design_is_the_riccati_optimum_on_the_double_integrator():
+    system = DoubleIntegrator(u_max=1e6, x_max=(1e3, 1e3))
+    Q_x, Q_u, Q_i = np.diag([2.0, 0.5]), np.array([[0.7]]), np.array([[1.5]])
+    pi = design_lqr_pi(system, [0.0, 0.0], [0.0], Q_x, Q_u, Q_i, joint_indices=(0,), clip=False)
+    d = pi.design
+    assert d.care_residual() < 1e-10
+    assert np.all(d.eigenvalues.real < 0)
+    # augmented system: (p, v, z) with zdot = p
+    assert np.array_equal(d.A_aug, [[0, 1, 0], [0, 0, 0], [1, 0, 0]])
+    assert np.allclose(np.hstack([d.K, d.K_i]), d.B_aug.T @ d.P / 0.7)
+    x0 = np.array([1.0, -0.5])
+    optimal = float(np.r_[x0, 0.0] @ d.P @ np.r_[x0, 0.0])
+    cost = _lqr_cost(system, pi, x0, Q_x, Q_u, Q_i)
+    assert cost == pytest.approx(optimal, rel=1e-6)
+    # any other stabilising gain costs more
+    for delta in ([0.2, 0.0, 0.0], [0.0, -0.3, 0.0], [0.0, 0.0, 0.25]):
+        other = LQRPIController(d.K + np.array(delta[:2]), d.K_i + np.array(delta[2:]), [0.0, 0.0], [0.0], (0,))
+        assert _lqr_cost(system, other, x0, Q_x, Q_u, Q_i) > optimal * (1 + 1e-4)
+
+
+def test_manutec_r3_closed_loop_linearisation_is_stable():
+    system = ManutecR3()
+    pi = design_lqr_pi(system)
+    d = pi.design
+    assert d.care_residual() < 1e-8
+    assert np.all(d.eigenvalues.real < 0)
+    assert d.slowest_pole == pytest.approx(-0.3535, abs=5e-3)  # the method spec: near -0.35 1/s
+    # the controller as implemented linearises to A_aug - B_aug [K K_i] (autograd at the goal)
+    xg = torch.tensor(system.x_goal)
+
+    def closed_loop(y):
+        x, z = y[:6].unsqueeze(0), y[6:].unsqueeze(0)
+        u = pi.control(torch.zeros(1, dtype=F64), x, z, torch.zeros(1, dtype=torch.long))
+        return torch.cat([system.dynamics(x, u)[0], pi.aux_derivative(None, x, z, None)[0]])
+
+    J = torch.autograd.functional.jacobian(closed_loop, torch.cat([xg, torch.zeros(3, dtype=F64)]))
+    assert np.allclose(J.numpy(), d.A_aug - d.B_aug @ np.hstack([d.K, d.K_i]), atol=1e-9)
+    # u_goal holds the arm: the goal is an equilibrium of the nonlinear closed loop
+    assert float(closed_loop(torch.cat([xg, torch.zeros(3, dtype=F64)])).abs().max()) < 1e-12
+
+
+def _near_goal_states(system, radii, seed=0):
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(len(radii), system.n_x))
+    return system.x_goal + np.asarray(radii)[:, None] * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def test_pi_controller_brings_the_manutec_r3_to_the_goal():
+    system = ManutecR3()
+    pi = design_lqr_pi(system)
+    x0 = torch.tensor(_near_goal_states(system, [0.05, 0.07, 0.1, 0.1]))
+    res = simulate(system, pi, x0, 20.0, goal=system.x_goal, reach_tol=1e-3)
+    assert res.event == ["reached_goal"] * 4
+    assert bool((res.event_time < 20.0).all())
+    assert float((res.x_final - torch.tensor(system.x_goal)).norm(dim=-1).max()) <= 1e-3 + 1e-12
+
+
+def test_integral_action_removes_the_offset_of_a_wrong_load():
+    """Designed for no load, run with a 3 kg load: PI reaches 1e-3, the P part alone does not."""
+    design_sys, plant = ManutecR3(), ManutecR3(load_mass=3.0)
+    pi = design_lqr_pi(design_sys)
+    x0 = torch.tensor(_near_goal_states(plant, [0.08], seed=1))
+    res = simulate(plant, pi, x0, 25.0, goal=plant.x_goal)
+    assert res.event == ["reached_goal"]
+    p_only = LinearFeedback(pi.K, pi.x_goal, pi.u_goal, control_box=plant.control_box)
+    res = simulate(plant, p_only, x0, 25.0, goal=plant.x_goal)
+    assert res.event == ["horizon"]
+    assert float(res.closest_distance[0]) > 5e-3
+
+
+def test_design_rejects_bad_input():
+    system = ManutecR3()
+    with pytest.raises(ShapeError, match="Q_i"):
+        design_lqr_pi(system, Q_i=(10.0, 4500.0, 800.0, 0.0, 0.0, 0.0))  # six integrals: see the spec
+    with pytest.raises(ShapeError, match="x_goal"):
+        design_lqr_pi(system, x_goal=[1.0, 2.0], u_goal=[0.0, 0.0, 0.0])
+    with pytest.raises(ConfigError, match="joint_indices"):
+        design_lqr_pi(system, joint_indices=(0, 0, 1))
+    with pytest.raises(ConfigError, match="stabilising"):
+        # integrating all six errors with three inputs is not stabilisable
+        design_lqr_pi(system, Q_i=np.ones(6), joint_indices=range(6))
