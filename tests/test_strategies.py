@@ -11,6 +11,8 @@ from torchtraj.errors import ConfigError
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.strategies import (
     AdjointStrategy,
+    FixedStarts,
+    GoalBallStrategy,
     HaltonStrategy,
     LatinHypercubeStrategy,
     RoundRobin,
@@ -234,3 +236,20 @@ def test_round_robin_takes_turns_and_skips_empty_pools():
     np.testing.assert_allclose(clone.propose(context).x, combo.propose(context).x)
     with pytest.raises(ConfigError, match="unique"):
         RoundRobin([HaltonStrategy(), HaltonStrategy()])
+
+
+def test_fixed_starts_and_goal_ball():
+    fixed = FixedStarts(starts=[[0.1, 0, 0, 0], [5.0, 0, 0, 0]])
+    context = ctx()
+    np.testing.assert_allclose(fixed.propose(context).x, [0.1, 0, 0, 0])
+    far = fixed.propose(context)
+    assert far.correction != "none" and bool(BOX.contains(far.x))
+    assert fixed.propose(context) is None and len(fixed) == 0
+    goal = np.array([1.0, -1.0, 0.0, 0.0])
+    ball = GoalBallStrategy(count=3, radius=0.05)
+    context = StrategyContext(x0=np.zeros(N), state_box=BOX, x_goal=goal)
+    got = [ball.propose(context) for _ in range(4)]
+    assert got[-1] is None
+    for c in got[:3]:
+        np.testing.assert_allclose(np.linalg.norm(c.x - goal), 0.05)
+    assert len({tuple(c.x) for c in got[:3]}) == 3

@@ -107,6 +107,7 @@ class LearningLoop:
     def _context(self) -> StrategyContext:
         return StrategyContext(
             x0=self.problem.x_start, state_box=self.problem.state_box, approximator=self.approximator,
+            x_goal=self.problem.x_goal,
             flow=make_flow(self.system, self.simulation),
             rollout=make_rollout(self.system, self.approximator, self.problem.control_box, self.simulation),
         )

@@ -5,12 +5,19 @@ from torchtraj.strategies.base import Candidate, PoolStrategy, Strategy, Strateg
 from torchtraj.strategies.combination import RoundRobin
 from torchtraj.strategies.feasibility import Correction, make_feasible
 from torchtraj.strategies.peaks import distinguished_peak, qualifying_peaks, rising_start
-from torchtraj.strategies.sampling import HaltonStrategy, LatinHypercubeStrategy, UniformBallStrategy
+from torchtraj.strategies.sampling import (
+    FixedStarts,
+    GoalBallStrategy,
+    HaltonStrategy,
+    LatinHypercubeStrategy,
+    UniformBallStrategy,
+)
 from torchtraj.strategies.sensitivity import SensitivityStrategy
 from torchtraj.strategies.simulation import SimulationStrategy
 
 __all__ = [
-    "AdjointStrategy", "Candidate", "Correction", "HaltonStrategy", "LatinHypercubeStrategy", "PoolStrategy",
-    "RoundRobin", "SensitivityStrategy", "SimulationStrategy", "Strategy", "StrategyContext",
-    "UniformBallStrategy", "distinguished_peak", "make_feasible", "qualifying_peaks", "rising_start",
+    "AdjointStrategy", "Candidate", "Correction", "FixedStarts", "GoalBallStrategy", "HaltonStrategy",
+    "LatinHypercubeStrategy", "PoolStrategy", "RoundRobin", "SensitivityStrategy", "SimulationStrategy",
+    "Strategy", "StrategyContext", "UniformBallStrategy", "distinguished_peak", "make_feasible",
+    "qualifying_peaks", "rising_start",
 ]

@@ -33,6 +33,7 @@ class StrategyContext:
     x0: np.ndarray
     state_box: Box
     approximator: object | None = None
+    x_goal: np.ndarray | None = None
     flow: Flow | None = None
     rollout: Rollout | None = None
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import qmc
 
+from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.strategies.base import Candidate, Strategy, StrategyContext, unit
 from torchtraj.strategies.feasibility import make_feasible
 
@@ -105,3 +106,64 @@ class LatinHypercubeStrategy(Strategy):
 
     def load_state_dict(self, state: dict) -> None:
         self.draws = int(state.get("draws", 0))
+
+
+@dataclass
+class FixedStarts(Strategy):
+    """Start states given in the config, proposed once each in order (e.g. the previous work's
+    extra trajectories near the goal, or a hand-picked curriculum)."""
+
+    starts: list[list[float]] = field(default_factory=list)
+    nu_max: float = 0.7
+    name: str = "fixed"
+    used: int = field(default=0, init=False)
+
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        if self.used >= len(self.starts):
+            return None
+        x = np.asarray(self.starts[self.used], dtype=np.float64)
+        self.used += 1
+        if x.shape != np.shape(ctx.x0):
+            raise ShapeError(f"{self.name}: start {self.used - 1} has shape {x.shape}, expected {np.shape(ctx.x0)}")
+        return _corrected(x, ctx, self.name, self.nu_max)
+
+    def __len__(self) -> int:
+        return len(self.starts) - self.used
+
+    def state_dict(self) -> dict:
+        return {"used": self.used}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.used = int(state.get("used", 0))
+
+
+@dataclass
+class GoalBallStrategy(Strategy):
+    """Reference [1]'s short trajectories near the goal: ``count`` starts at distance ``radius``
+    from the context's ``x_goal`` along Halton directions."""
+
+    count: int = 9
+    radius: float = 0.05
+    nu_max: float = 0.7
+    name: str = "goal_ball"
+    used: int = field(default=0, init=False)
+
+    def propose(self, ctx: StrategyContext) -> Candidate | None:
+        if self.used >= self.count:
+            return None
+        if ctx.x_goal is None:
+            raise ConfigError(f"{self.name}: the strategy context holds no x_goal")
+        goal = np.nan_to_num(np.asarray(ctx.x_goal, dtype=np.float64))
+        direction = unit(halton_direction(self.used + 1, goal.size))
+        self.used += 1
+        fixed = make_feasible(goal + self.radius * direction, goal, ctx.state_box, self.nu_max)
+        return Candidate(fixed.x, goal, self.name, fixed.how)
+
+    def __len__(self) -> int:
+        return self.count - self.used
+
+    def state_dict(self) -> dict:
+        return {"used": self.used}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.used = int(state.get("used", 0))
