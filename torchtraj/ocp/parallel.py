@@ -14,6 +14,7 @@ import os
 import traceback
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Protocol
 
 import numpy as np
@@ -71,27 +72,52 @@ def _worker_solve(index: int, x_start: np.ndarray) -> tuple[int, Trajectory]:
 
 
 class ProcessExecutor:
-    """A local process pool (``workers`` processes, default: CPU count), solver built once per worker."""
+    """A local process pool (``workers`` processes, default: CPU count), solver built once per worker.
+
+    At most ``workers`` items are in flight.  If a worker process dies, the items that
+    were in flight are retried one at a time in a fresh single-process pool, so only
+    the item that kills its worker fails ("worker process died"); the rest go on.
+    """
 
     def __init__(self, workers: int | None = None, start_method: str = "spawn"):
         self.workers = int(workers or os.cpu_count() or 1)
         self.start_method = start_method
 
+    def _pool(self, spec: SolverSpec, workers: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(self.start_method),
+                                   initializer=_init_worker, initargs=(spec.to_dict(),))
+
     def run(self, spec, starts, on_result, local_solver=None):
-        context = mp.get_context(self.start_method)
-        with ProcessPoolExecutor(max_workers=self.workers, mp_context=context, initializer=_init_worker,
-                                 initargs=(spec.to_dict(),)) as pool:
-            futures = {pool.submit(_worker_solve, i, x): i for i, x in enumerate(starts)}
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+        queue = list(range(len(starts)))
+        while queue:
+            suspects = self._run_pool(spec, starts, queue, on_result)
+            for i in suspects:  # isolate the items that were in flight when a worker died
+                with self._pool(spec, 1) as pool:
+                    try:
+                        _, traj = pool.submit(_worker_solve, i, starts[i]).result()
+                    except Exception as exc:  # noqa: BLE001 - this item kills its worker
+                        traj = _failed_item(spec, starts[i], f"worker process died: {exc!r}")
+                on_result(i, traj)
+
+    def _run_pool(self, spec, starts, queue: list[int], on_result) -> list[int]:
+        """Run ``queue`` (consumed in place) until done or a worker dies; returns the in-flight items then."""
+        with self._pool(spec, self.workers) as pool:
+            running = {}
+            while queue or running:
+                while queue and len(running) < self.workers:
+                    i = queue.pop(0)
+                    running[pool.submit(_worker_solve, i, starts[i])] = i
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:
-                    i = futures[future]
+                    if isinstance(future.exception(), BrokenProcessPool):
+                        return sorted(running.values())
+                    i = running.pop(future)
                     try:
                         _, traj = future.result()
-                    except Exception as exc:  # noqa: BLE001 - e.g. a worker process died
+                    except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable result
                         traj = _failed_item(spec, starts[i], f"worker failed: {exc!r}")
                     on_result(i, traj)
+        return []
 
 
 class RayExecutor:

@@ -43,7 +43,7 @@ def sample_starts(center: np.ndarray, distances: np.ndarray, box: Box, rng: np.r
     return out
 
 
-def testset_starts(name: str, center, box: Box, n_per_group: int = 50, n_total: int = 200,
+def starts_for_testset(name: str, center, box: Box, n_per_group: int = 50, n_total: int = 200,
                    seed: int = 0, distances=DISTANCES) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Start states ``(B, n)``, their distances ``(B,)`` and group labels of test set ``name``."""
     rng = np.random.default_rng(seed)
@@ -85,7 +85,7 @@ def generate_testset(
     model = make_system(system, **spec.system_config)
     problem = model.point_to_point()
     spec.problem = problem.to_dict()
-    starts, dist, groups = testset_starts(name, problem.x_start, problem.state_box, n_per_group,
+    starts, dist, groups = starts_for_testset(name, problem.x_start, problem.state_box, n_per_group,
                                           n_total, seed)
     provenance = {"testset": name, "seed": seed, "n_per_group": n_per_group if name == "distance_groups" else None,
                   "n_total": n_total if name == "previous_work" else None, "solver": spec.to_dict()}

@@ -1,0 +1,15 @@
+# The 200-trajectory test set of the authors' previous work (Sec. III-B):
+# starts at distances uniform in [0.1, 0.3] from x_0 of the Manutec r3.
+name: previous_work
+out: data/testsets/previous_work
+n_total: 200
+seed: 1
+system: manutec_r3
+system_config: {load_mass: 0.0}
+method: hermite_simpson
+intervals: 50
+degree: 3
+ipopt_options: {tol: 1.0e-8, max_iter: 1000}
+executor: process   # serial | process | ray (pip install 'torchtraj[ray]')
+workers: null
+progress: true

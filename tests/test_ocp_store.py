@@ -1,0 +1,96 @@
+"""TrajectoryStore: exact round trips, provenance, atomic writes, clear errors on corruption."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from torchtraj.errors import ConfigError, StoreError
+from torchtraj.ocp import DirectCollocation
+from torchtraj.ocp.store import MANIFEST, TrajectoryStore
+from torchtraj.systems import DoubleIntegrator
+
+
+@pytest.fixture(scope="module")
+def trajs():
+    solver = DirectCollocation(DoubleIntegrator(), method="radau", intervals=6, degree=3)
+    return [solver.solve([1.0, 0.0]), solver.solve([0.3, -0.2]), solver.solve([9.0, 0.0])]
+
+
+def _assert_identical(a, b):
+    for f in dataclasses.fields(a):
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(va, np.ndarray):
+            assert va.dtype == vb.dtype and np.array_equal(va, vb, equal_nan=True), f.name
+        elif isinstance(va, dict) and f.name == "solver_state":
+            assert va.keys() == vb.keys() and all(np.array_equal(va[k], vb[k]) for k in va)
+        elif isinstance(va, float) and np.isnan(va):
+            assert np.isnan(vb), f.name
+        else:
+            assert va == vb, f.name
+
+
+def test_round_trip_is_exact(tmp_path, trajs):
+    store = TrajectoryStore(tmp_path / "s", provenance={"system": "double_integrator", "seed": 3})
+    for key, traj in zip(["b", "a", "c-failed"], trajs):
+        store.write(key, traj, meta={"group": key})
+    assert store.keys() == ["a", "b", "c-failed"] and len(store) == 3
+    assert "a" in store and "zzz" not in store
+    again = TrajectoryStore(tmp_path / "s")
+    for key, traj in zip(["b", "a", "c-failed"], trajs):
+        _assert_identical(again.read(key), traj)
+        assert again.meta(key) == {"group": key}
+    assert [t.cost for t in again.load_all()][:2] == [trajs[1].cost, trajs[0].cost]
+    # the reread trajectory still interpolates and warm-starts
+    np.testing.assert_array_equal(again.read("b").sample(40)[1], trajs[0].sample(40)[1])
+    prov = again.provenance
+    assert prov["system"] == "double_integrator" and prov["seed"] == 3
+    assert {"torchtraj", "casadi", "numpy", "torch"} <= set(prov["versions"])
+    assert not list((tmp_path / "s").glob("*.tmp"))  # no temporary files left behind
+
+
+def test_overwrite_replaces_atomically(tmp_path, trajs):
+    store = TrajectoryStore(tmp_path)
+    store.write("k", trajs[0])
+    store.write("k", trajs[1])
+    _assert_identical(store.read("k"), trajs[1])
+    manifest = json.loads((tmp_path / MANIFEST).read_text())
+    assert list(manifest["entries"]) == ["k"] and manifest["entries"]["k"]["cost"] == trajs[1].cost
+
+
+def test_truncated_and_corrupted_files_name_the_file(tmp_path, trajs):
+    store = TrajectoryStore(tmp_path)
+    path = store.write("a", trajs[0])
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(StoreError, match=r"a\.npz"):
+        store.read("a")
+    path.write_bytes(data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
+    with pytest.raises(StoreError, match=r"a\.npz.*checksum"):
+        store.read("a")
+    # without the manifest's checksum, the npz's own integrity checks still catch it
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    (fresh / "a.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(StoreError, match=r"a\.npz.*truncated or corrupted"):
+        TrajectoryStore(fresh).read("a")
+    with pytest.raises(StoreError, match="missing"):
+        store.read("missing")
+
+
+def test_corrupted_manifest_and_other_provenance_fail_clearly(tmp_path, trajs):
+    TrajectoryStore(tmp_path / "p", provenance={"seed": 1}).write("a", trajs[0])
+    with pytest.raises(StoreError, match=r"different provenance in \['seed'\]"):
+        TrajectoryStore(tmp_path / "p", provenance={"seed": 2})
+    TrajectoryStore(tmp_path / "p", provenance={"seed": 1})  # same provenance: fine
+    (tmp_path / "p" / MANIFEST).write_text('{"format": "torchtraj-traj')
+    with pytest.raises(StoreError, match=MANIFEST):
+        TrajectoryStore(tmp_path / "p")
+
+
+def test_bad_keys_are_rejected(tmp_path, trajs):
+    store = TrajectoryStore(tmp_path)
+    for key in ("", "../evil", "a/b", ".hidden"):
+        with pytest.raises(ConfigError, match="invalid store key"):
+            store.write(key, trajs[0])
