@@ -1,0 +1,61 @@
+"""Loading a learned policy from a run directory, usable without the CLI.
+
+    policy = torchtraj.load_policy("runs/manutec_r3_gp")
+    u = policy(x)                                  # (B, n_x) -> (B, n_u), approximator mean, clipped
+    closed_loop = policy.closed_loop(handover=True)  # a simulation Policy with the LQR-PI hand-over
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from approximators import Approximator
+from torchtraj.errors import StoreError
+from torchtraj.learning.rundir import RunDirectory
+from torchtraj.problem import PointToPointProblem
+from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi
+from torchtraj.systems import ControlSystem, make_system
+from torchtraj.validation import as_tensor, check_matrix
+
+
+class TrainedPolicy:
+    """A learned state feedback: ``u = clip(mean(x))`` for ``x (B, n_x)`` -> ``(B, n_u)``.
+
+    ``system`` and ``problem`` are the ones the run learned for; ``approximator`` gives
+    access to the posterior (variances) as well.
+    """
+
+    def __init__(self, approximator: Approximator, system: ControlSystem, problem: PointToPointProblem):
+        self.approximator, self.system, self.problem = approximator, system, problem
+
+    def __call__(self, x) -> torch.Tensor:
+        x = as_tensor(x, "x")
+        check_matrix(x, self.system.n_x, "x")
+        with torch.no_grad():
+            return self.problem.control_box.clip(self.approximator.predict_mean(x))
+
+    def closed_loop(self, handover: bool = False, c_in: float = 0.15, c_out: float = 0.6, **lqr) -> Policy:
+        """The policy for :func:`torchtraj.simulation.simulate`; with ``handover`` the paper's
+        switch to the LQR-designed PI controller near the goal (``lqr``: weights for
+        :func:`~torchtraj.simulation.design_lqr_pi`)."""
+        learned = LearnedPolicy(self.approximator, self.problem.control_box)
+        if not handover:
+            return learned
+        pi = design_lqr_pi(self.system, self.problem.x_goal, self.problem.u_goal, **lqr)
+        return SwitchedPolicy(learned, pi, c_in=c_in, c_out=c_out)
+
+
+def load_policy(run_dir: str | Path, attempt: int | None = None) -> TrainedPolicy:
+    """The policy a run learned: after its last iteration, or after ``attempt`` (0-based)."""
+    run = RunDirectory(run_dir)
+    info_path = run.root / "run.json"
+    if not info_path.is_file():
+        raise StoreError(f"{info_path}: not a torchtraj run directory (no run.json)")
+    info = json.loads(info_path.read_text())
+    system = make_system(info["system"], **info["system_config"])
+    problem = PointToPointProblem.from_dict(info["problem"])
+    path = run.latest_approximator if attempt is None else run.approximator_at(attempt)
+    return TrainedPolicy(Approximator.load(path), system, problem)
