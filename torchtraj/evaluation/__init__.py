@@ -1,0 +1,15 @@
+"""Evaluation of learned policies: the paper's metrics, the evaluation run and its figures."""
+
+from torchtraj.evaluation.evaluate import (
+    FAILURE_EVENTS,
+    TestCase,
+    evaluate,
+    evaluate_cases,
+    load_testset,
+    resolve_policy,
+)
+from torchtraj.evaluation.metrics import summarize
+from torchtraj.evaluation.plots import compare_runs
+
+__all__ = ["FAILURE_EVENTS", "TestCase", "compare_runs", "evaluate", "evaluate_cases", "load_testset",
+           "resolve_policy", "summarize"]
