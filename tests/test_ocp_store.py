@@ -94,3 +94,11 @@ def test_bad_keys_are_rejected(tmp_path, trajs):
     for key in ("", "../evil", "a/b", ".hidden"):
         with pytest.raises(ConfigError, match="invalid store key"):
             store.write(key, trajs[0])
+
+
+def test_plot_of_a_trajectory_is_written(tmp_path, trajs):
+    from torchtraj.ocp.plots import plot_trajectory
+
+    fig = plot_trajectory(trajs[0], tmp_path / "traj.png", state_names=["p", "v"])
+    assert (tmp_path / "traj.png").stat().st_size > 10_000
+    assert len(fig.axes) == 3 and len(fig.axes[0].lines) == 4  # 2 curves + 2 grid markers

@@ -2,7 +2,7 @@
 # 0.05, 0.1, ..., 0.3 from x_0 of the Manutec r3.  Arguments of
 # torchtraj.ocp.testsets.generate_testset; rerunning skips stored trajectories.
 name: distance_groups
-out: data/testsets/distance_groups
+out: data/cache/testsets/distance_groups
 n_per_group: 50
 seed: 0
 system: manutec_r3

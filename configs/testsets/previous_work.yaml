@@ -1,7 +1,7 @@
 # The 200-trajectory test set of the authors' previous work (Sec. III-B):
 # starts at distances uniform in [0.1, 0.3] from x_0 of the Manutec r3.
 name: previous_work
-out: data/testsets/previous_work
+out: data/cache/testsets/previous_work
 n_total: 200
 seed: 1
 system: manutec_r3

@@ -1,13 +1,14 @@
-"""Optimal trajectories: direct collocation with IPOPT, co-states, parallel solves, a store."""
+"""Optimal trajectories: direct collocation with IPOPT, co-states, parallel solves, a store.
+
+    from torchtraj.ocp import DirectCollocation
+    solver = DirectCollocation(robot, robot.point_to_point(), method="hermite_simpson", intervals=50)
+    traj = solver.solve(robot.x0)
+    trajs = solver.solve_many(starts, executor="process")   # or solve_many(solver.spec(), starts)
+"""
 
 from torchtraj.ocp.collocation import DirectCollocation, SolverSpec
+from torchtraj.ocp.parallel import solve_many
+from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.ocp.trajectory import Trajectory
 
-__all__ = ["DirectCollocation", "SolverSpec", "Trajectory", "solve_many"]
-
-
-def solve_many(*args, **kwargs):
-    """See :func:`torchtraj.ocp.parallel.solve_many`."""
-    from torchtraj.ocp.parallel import solve_many as _solve_many
-
-    return _solve_many(*args, **kwargs)
+__all__ = ["DirectCollocation", "SolverSpec", "Trajectory", "TrajectoryStore", "solve_many"]

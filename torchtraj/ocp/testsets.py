@@ -61,7 +61,7 @@ def starts_for_testset(name: str, center, box: Box, n_per_group: int = 50, n_tot
 
 def generate_testset(
     name: str = "distance_groups",
-    out: Path = Path("data/testsets/distance_groups"),
+    out: Path = Path("data/cache/testsets/distance_groups"),
     n_per_group: int = 50,
     n_total: int = 200,
     seed: int = 0,
