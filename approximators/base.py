@@ -169,6 +169,16 @@ class Approximator(ABC):
     def device(self) -> torch.device:
         return self._device
 
+    @property
+    def input_standardizer(self) -> Standardizer | None:
+        """Standardisation of the inputs fitted on the training data (``None`` before a fit)."""
+        return self._x_norm
+
+    @property
+    def output_standardizer(self) -> Standardizer | None:
+        """Standardisation of the outputs fitted on the training data (``None`` before a fit)."""
+        return self._u_norm
+
     def config(self) -> dict[str, Any]:
         """Constructor arguments that rebuild this approximator (jsonargparse-style values)."""
         cfg = dict(self._init_args())
