@@ -14,6 +14,8 @@ warm start), solved in the same process.  Last: wall time of generating the
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -106,9 +108,19 @@ def bench_solver(robot, method, intervals, degree, xs):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-testset", action="store_true")
+    parser.add_argument("--only-testset", action="store_true")
     parser.add_argument("--n-per-group", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    if not args.only_testset:
+        solver_figures()
+    if not args.skip_testset:
+        testset_figures(args.n_per_group, args.workers)
+    print(f"load average at end: {os.getloadavg()[0]:.2f}")
+
+
+def solver_figures() -> None:
     robot = ManutecR3()
     xs = starts(robot)
     print(f"Manutec r3, x_0 + {len(xs) - 1} random starts at distance 0.05-0.3; casadi {ca.__version__}")
@@ -131,22 +143,28 @@ def main() -> None:
         r = ours[("hermite_simpson", intervals)]
         print(f"| {intervals} | {build:.2f} | {med:.3f} | {it:.0f} | {cost:.7f} | {r['cold_s']:.3f} | "
               f"{med / r['cold_s']:.1f}x | {med / r['warm_s']:.1f}x |", flush=True)
-    if args.skip_testset:
-        return
-    n = 6 * args.n_per_group
+
+
+def _cpu_seconds() -> float:
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def testset_figures(n_per_group: int, workers: int) -> None:
+    n = 6 * n_per_group
     print(f"\nTest set distance_groups ({n} trajectories, hermite_simpson N=50)")
     walls = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for executor, workers in (("serial", None), ("process", args.workers)):
-            t0 = time.perf_counter()
-            store = generate_testset("distance_groups", Path(tmp) / executor, n_per_group=args.n_per_group,
-                                     executor=executor, workers=workers, progress=False)
-            walls[executor] = time.perf_counter() - t0
+        for executor, count in (("serial", None), ("process", workers)):
+            t0, c0 = time.perf_counter(), _cpu_seconds()
+            store = generate_testset("distance_groups", Path(tmp) / executor, n_per_group=n_per_group,
+                                     executor=executor, workers=count, progress=False)
+            walls[executor], cpu = time.perf_counter() - t0, _cpu_seconds() - c0
             trajs = store.load_all()
             failed = sum(not t.success for t in trajs)
-            print(f"{executor:>8} (workers={workers or 1}): {walls[executor]:.1f} s wall, {failed} failed, "
-                  f"median cost {np.median([t.cost for t in trajs]):.5f}", flush=True)
-        print(f"serial / parallel = {walls['serial'] / walls['process']:.2f}")
+            print(f"{executor:>8} (workers={count or 1}): {walls[executor]:.1f} s wall, {cpu:.1f} s CPU, "
+                  f"{failed} failed, median cost {np.median([t.cost for t in trajs]):.5f}", flush=True)
+        print(f"serial / parallel wall time = {walls['serial'] / walls['process']:.2f}")
 
 
 if __name__ == "__main__":

@@ -18,8 +18,9 @@ import casadi as ca
 import numpy as np
 
 from torchtraj.errors import ConfigError, ShapeError
+from torchtraj.ocp.interpolation import lagrange_eval
 from torchtraj.ocp.trajectory import Trajectory
-from torchtraj.ocp.transcription import METHODS, build_nlp, costates
+from torchtraj.ocp.transcription import build_nlp, costates
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems import ControlSystem, make_system, system_name
 
@@ -90,8 +91,6 @@ class DirectCollocation:
         if (problem.n_x, problem.n_u) != (system.n_x, system.n_u):
             raise ShapeError(f"problem has n_x={problem.n_x}, n_u={problem.n_u} but {system.name} "
                              f"has n_x={system.n_x}, n_u={system.n_u}")
-        if method not in METHODS:
-            raise ConfigError(f"unknown collocation method {method!r}; choose one of {list(METHODS)}")
         self.system, self.problem = system, problem
         self.method, self.intervals, self.degree = method, int(intervals), int(degree)
         self.ipopt_options = {**DEFAULT_IPOPT, **(ipopt_options or {})}
@@ -226,8 +225,6 @@ class DirectCollocation:
         x = w[nlp.x_idx]
         u = w[nlp.u_idx]
         if self.method == "radau":  # controls live on collocation points: extrapolate to t = 0
-            from torchtraj.ocp.interpolation import lagrange_eval
-
             d = self.degree
             u0 = lagrange_eval(nlp.tau[1:d + 1], u[:d], np.array([0.0]))[0]
             u = np.concatenate([u0[None], u])
