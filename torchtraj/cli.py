@@ -90,6 +90,32 @@ class Workbench:
         return result.run_dir
 
 
+    def testset(self, model: None = None, datamodule: None = None, **kwargs) -> Path:
+        """Generate one of the paper's test sets into a trajectory store (resumable).
+
+        Arguments: those of :func:`torchtraj.ocp.testsets.generate_testset`.
+        """
+        from torchtraj.ocp.testsets import generate_testset
+
+        store = generate_testset(**kwargs)
+        print(f"{store}")
+        return store.root
+
+
+    def evaluate(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
+        """Simulate a policy (a run directory or an entry point) on a stored test set; write the
+        per-trajectory table, the summary and the paper's figures.
+
+        Arguments: those of :func:`torchtraj.evaluation.evaluate`.
+        """
+        from torchtraj.evaluation import evaluate
+
+        summary = evaluate(**kwargs)
+        overall = summary.get("overall", {})
+        print(json.dumps({k: overall[k] for k in list(overall)[:8]}, indent=1, default=str))
+        return summary
+
+
 def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> None:
     """``run.json``: the system and problem a run learned for (what :func:`load_policy` needs)."""
     info = {"system": system_name(system), "system_config": system.config(), "problem": problem.to_dict(),
@@ -98,15 +124,20 @@ def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointPr
 
 
 class TorchTrajCLI(LightningCLI):
-    """LightningCLI with torchtraj's subcommands and an approximator in the ``model`` slot."""
+    """LightningCLI with torchtraj's subcommands and an approximator in the ``model`` slot.
 
-    def __init__(self, args=None, run: bool = True):
+    ``instantiate_only=True`` parses and instantiates everything (so a config is checked)
+    without running the subcommand.
+    """
+
+    def __init__(self, args=None, run: bool = True, instantiate_only: bool = False):
+        self.instantiate_only = instantiate_only
         super().__init__(trainer_class=Workbench, save_config_callback=None, seed_everything_default=0,
                          auto_configure_optimizers=False, args=args, run=run)
 
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
-        return {"fit": {"model", "datamodule"}}
+        return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "testset")}
 
     def add_core_arguments_to_parser(self, parser) -> None:
         parser.add_class_arguments(Workbench, "trainer", instantiate=False, sub_configs=True)
@@ -114,6 +145,10 @@ class TorchTrajCLI(LightningCLI):
 
     def instantiate_trainer(self, **kwargs):
         return Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+
+    def _run_subcommand(self, subcommand: str) -> None:
+        if not self.instantiate_only:
+            super()._run_subcommand(subcommand)
 
     def before_fit(self) -> None:
         run_dir = Path(self._get(self.config, "trainer")["run_dir"])

@@ -1,0 +1,6 @@
+# Evaluate the quick-start policy on the quick-start test set (paper Sec. III-A metrics).
+policy: runs/quickstart
+testset: data/cache/testsets/quickstart
+out_dir: runs/quickstart/evaluation
+system: manutec_r3
+handover: false

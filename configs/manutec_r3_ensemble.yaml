@@ -1,0 +1,22 @@
+# As manutec_r3_gp.yaml with an deep ensemble of MLPs as the approximator (no data filter).
+seed_everything: 0
+trainer:
+  run_dir: runs/manutec_r3_ensemble
+system:
+  class_path: torchtraj.systems.ManutecR3
+solver:
+  class_path: torchtraj.learning.HermiteSimpson
+  init_args:
+    intervals: 50
+model:
+  class_path: approximators.DeepEnsemble
+strategies:
+  - class_path: torchtraj.strategies.AdjointStrategy
+    init_args: {mu: 0.1}
+  - class_path: torchtraj.strategies.SensitivityStrategy
+    init_args: {mu: 0.1}
+  - class_path: torchtraj.strategies.SimulationStrategy
+    init_args: {mu: 0.1}
+  - class_path: torchtraj.strategies.HaltonStrategy
+    init_args: {mu: 0.3}
+budget: 30

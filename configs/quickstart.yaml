@@ -1,0 +1,19 @@
+# The README's quick start: the Manutec r3 with the exact GP and all four strategies,
+# 8 trajectories (the paper uses 30: configs/manutec_r3_gp.yaml).
+seed_everything: 0
+trainer:
+  run_dir: runs/quickstart
+system:
+  class_path: torchtraj.systems.ManutecR3
+solver:
+  class_path: torchtraj.learning.HermiteSimpson
+  init_args:
+    intervals: 50
+model:
+  class_path: approximators.ExactGP
+strategies:
+  - class_path: torchtraj.strategies.AdjointStrategy
+  - class_path: torchtraj.strategies.SensitivityStrategy
+  - class_path: torchtraj.strategies.SimulationStrategy
+  - class_path: torchtraj.strategies.HaltonStrategy
+budget: 8
