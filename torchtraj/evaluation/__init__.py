@@ -2,7 +2,7 @@
 
 from torchtraj.evaluation.evaluate import (
     FAILURE_EVENTS,
-    TestCase,
+    ReferenceCase,
     evaluate,
     evaluate_cases,
     load_testset,
@@ -11,5 +11,5 @@ from torchtraj.evaluation.evaluate import (
 from torchtraj.evaluation.metrics import summarize
 from torchtraj.evaluation.plots import compare_runs
 
-__all__ = ["FAILURE_EVENTS", "TestCase", "compare_runs", "evaluate", "evaluate_cases", "load_testset",
+__all__ = ["FAILURE_EVENTS", "ReferenceCase", "compare_runs", "evaluate", "evaluate_cases", "load_testset",
            "resolve_policy", "summarize"]

@@ -1,7 +1,7 @@
 """Run a policy on a stored test set: per-trajectory table, summary and the paper's figures.
 
 :func:`evaluate` is the function behind ``torchtraj evaluate``; :func:`evaluate_cases`
-is its core on in-memory :class:`TestCase` lists.  For each reference trajectory the
+is its core on in-memory :class:`ReferenceCase` lists.  For each reference trajectory the
 closed loop starts at the reference's start state and runs
 
 - without hand-over (paper Sec. III-A/B): the learned policy until ``horizon_factor *
@@ -38,14 +38,14 @@ from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi, simulate
 from torchtraj.systems import ControlSystem, make_system
 
-__all__ = ["FAILURE_EVENTS", "TestCase", "evaluate", "evaluate_cases", "load_testset", "resolve_policy"]
+__all__ = ["FAILURE_EVENTS", "ReferenceCase", "evaluate", "evaluate_cases", "load_testset", "resolve_policy"]
 
 #: events that make a run a failure whatever its closest distance
 FAILURE_EVENTS = ("left_box", "left_pi_region", "step_size_underflow", "non_finite", "max_steps")
 
 
 @dataclass(frozen=True, eq=False)
-class TestCase:
+class ReferenceCase:
     """One reference: an optimal trajectory, its store key, distance group and start distance."""
 
     key: str
@@ -54,9 +54,9 @@ class TestCase:
     distance: float = math.nan
 
 
-def load_testset(testset) -> list[TestCase]:
+def load_testset(testset) -> list[ReferenceCase]:
     """Test cases from a trajectory-store directory, a ``TrajectoryStore``, or a list of
-    ``Trajectory`` / ``TestCase`` objects.  Failed reference solves are dropped.
+    ``Trajectory`` / ``ReferenceCase`` objects.  Failed reference solves are dropped.
 
     The group and distance come from the store's per-key metadata, else from
     ``traj.settings["group"]`` / ``["distance"]``.
@@ -78,7 +78,7 @@ def load_testset(testset) -> list[TestCase]:
     else:
         items = []
         for i, item in enumerate(testset):
-            if isinstance(item, TestCase):
+            if isinstance(item, ReferenceCase):
                 items.append((item.key, item.trajectory, {"group": item.group, "distance": item.distance}))
             elif isinstance(item, Trajectory):
                 items.append((f"traj-{i:04d}", item, {}))
@@ -90,7 +90,7 @@ def load_testset(testset) -> list[TestCase]:
             continue
         group = meta.get("group", traj.settings.get("group", "all"))
         distance = meta.get("distance", traj.settings.get("distance", math.nan))
-        cases.append(TestCase(key, traj, str(group), float(distance)))
+        cases.append(ReferenceCase(key, traj, str(group), float(distance)))
     if not cases:
         raise StoreError("the test set holds no successful reference trajectory")
     return cases
@@ -116,13 +116,14 @@ def _load_entry_point(spec: str):
 
 
 def resolve_policy(policy, system: ControlSystem, handover: bool = False, c_in: float = 0.15,
-                   c_out: float = 0.6, x_goal=None, u_goal=None) -> Policy:
+                   c_out: float = 0.6, x_goal=None, u_goal=None, exit_distance: str = "state") -> Policy:
     """A simulation :class:`Policy` from a Policy, a trained policy (``closed_loop``), an
     approximator (``predict_mean``), a run directory or an entry point ``"pkg.mod:attr"``
     (an object of those kinds, or a zero-argument factory of one).
 
     With ``handover`` a plain learned policy is wrapped in the paper's :class:`SwitchedPolicy`
-    with the LQR-PI controller designed at the system's goal.
+    with the LQR-PI controller designed at the goal (``x_goal``, ``u_goal``; default: the
+    trained policy's problem, else the system's); ``exit_distance`` as in :class:`SwitchedPolicy`.
     """
     if isinstance(policy, (str, os.PathLike)):
         path = Path(policy)
@@ -133,14 +134,18 @@ def resolve_policy(policy, system: ControlSystem, handover: bool = False, c_in: 
         else:
             policy = _load_entry_point(str(policy))
     if hasattr(policy, "closed_loop") and not isinstance(policy, Policy):
-        return policy.closed_loop(handover=handover, c_in=c_in, c_out=c_out)
+        trained_problem = getattr(policy, "problem", None)
+        if trained_problem is not None and x_goal is None:
+            x_goal, u_goal = trained_problem.x_goal, trained_problem.u_goal
+        policy = policy.closed_loop(handover=False)
     if not isinstance(policy, Policy):
         if not hasattr(policy, "predict_mean"):
             raise ConfigError(f"cannot make a policy from a {type(policy).__name__}: need a Policy, "
                               "an approximator with predict_mean, or a trained policy")
         policy = LearnedPolicy(policy, system.control_box)
     if handover and not isinstance(policy, SwitchedPolicy):
-        policy = SwitchedPolicy(policy, design_lqr_pi(system, x_goal, u_goal), c_in=c_in, c_out=c_out)
+        policy = SwitchedPolicy(policy, design_lqr_pi(system, x_goal, u_goal), c_in=c_in, c_out=c_out,
+                                exit_distance=exit_distance)
     return policy
 
 
@@ -166,7 +171,7 @@ def _hold_last(x: np.ndarray) -> np.ndarray:
 
 def evaluate_cases(
     policy: Policy,
-    cases: list[TestCase],
+    cases: list[ReferenceCase],
     system: ControlSystem,
     problem=None,
     *,
@@ -277,6 +282,7 @@ def evaluate(
     handover: bool = False,
     c_in: float = 0.15,
     c_out: float = 0.6,
+    exit_distance: str = "state",
     c_succ: float = M.C_SUCC,
     reach_tol: float = M.REACH_TOL,
     horizon_factor: float = 3.0,
@@ -303,6 +309,7 @@ def evaluate(
         system, system_config: the registered system and its constructor arguments.
         handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
         c_in, c_out: hand-over and PI-region radii; c_succ: success threshold; reach_tol: goal ball.
+        exit_distance: ``"state"`` (the paper: ``||x - x_goal|| > c_out`` ends the run) or ``"joints"``.
         horizon_factor: horizon in units of the reference's ``t_f`` (no hand-over).
         handover_horizon: horizon in seconds with hand-over.
         method, rtol, atol, step_size: integrator (``"dopri5"`` or fixed-step ``"rk4"``).
@@ -321,7 +328,8 @@ def evaluate(
     cases = load_testset(testset)
     if limit is not None:
         cases = cases[: int(limit)]
-    closed_loop = resolve_policy(policy, model, handover, c_in, c_out, problem.x_goal, problem.u_goal)
+    closed_loop = resolve_policy(policy, model, handover, c_in, c_out, problem.x_goal, problem.u_goal,
+                                 exit_distance)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table_path = out / "per_trajectory.csv"
@@ -340,7 +348,8 @@ def evaluate(
     summary["settings"] = {
         "policy": policy if isinstance(policy, str) else type(policy).__name__,
         "testset": str(testset), "system": system, "system_config": dict(system_config or {}),
-        "handover": handover, "c_in": c_in, "c_out": c_out, "c_succ": c_succ, "reach_tol": reach_tol,
+        "handover": handover, "c_in": c_in, "c_out": c_out, "exit_distance": exit_distance,
+        "c_succ": c_succ, "reach_tol": reach_tol,
         "horizon_factor": horizon_factor, "handover_horizon": handover_horizon, "method": method,
         "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,
         "nmse_points": nmse_points, "label": label, "n_cases": len(cases),

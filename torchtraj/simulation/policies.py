@@ -228,16 +228,24 @@ class SwitchedPolicy(Policy):
     zero; while in PI mode, ``||x - x_goal|| > c_out`` ends the run as
     ``"left_pi_region"`` (``on_exit="fail"``, the paper) or switches back to the
     learned policy (``on_exit="switch_back"``).  Modes: 0 learned, 1 PI.
+
+    ``exit_distance="state"`` (the paper, ``specs/method.md``) measures the exit by the full
+    state; ``"joints"`` by ``||q - q_goal||`` like the entry.  With the state norm, a fast
+    approach (an optimal Manutec r3 movement passes ``||q - q_goal|| = 0.15`` at
+    ``||x - x_goal|| ~ 2.4``) leaves the PI region at the very moment it enters it.
     """
 
     failure_event = "left_pi_region"
 
     def __init__(self, learned: Policy, pi: LQRPIController, c_in: float = 0.15, c_out: float = 0.6,
-                 on_exit: str = "fail"):
+                 on_exit: str = "fail", exit_distance: str = "state"):
         if not 0 < c_in < c_out:
             raise ConfigError(f"need 0 < c_in < c_out, got c_in={c_in}, c_out={c_out}")
         if on_exit not in ("fail", "switch_back"):
             raise ConfigError(f"on_exit must be 'fail' or 'switch_back', got {on_exit!r}")
+        if exit_distance not in ("state", "joints"):
+            raise ConfigError(f"exit_distance must be 'state' or 'joints', got {exit_distance!r}")
+        self.exit_distance = exit_distance
         if learned.n_u != pi.n_u:
             raise ShapeError(f"learned policy has n_u={learned.n_u} but the PI controller {pi.n_u}")
         self.learned, self.pi = learned, pi
@@ -280,7 +288,8 @@ class SwitchedPolicy(Policy):
 
     def guard(self, t, x, aux, mode):
         d_q, d_x = self.distances(x)
-        return torch.where(mode == PI, d_x - self.c_out, self.c_in - d_q)
+        d_exit = d_x if self.exit_distance == "state" else d_q
+        return torch.where(mode == PI, d_exit - self.c_out, self.c_in - d_q)
 
     def transition(self, t, x, aux, mode, fired):
         entering = fired & (mode == LEARNED)

@@ -268,8 +268,10 @@ def simulate(
         total = int(counts.sum())
         if not total:
             return
-        pos = torch.repeat_interleave(torch.arange(r.shape[0], device=r.device), counts)
-        starts = torch.cumsum(counts, 0) - counts
+        ends = torch.cumsum(counts, 0)
+        # row position of every pending point (repeat_interleave, without its slow thread-pool path)
+        pos = torch.searchsorted(ends, torch.arange(total, device=r.device), right=True)
+        starts = ends - counts
         kk = k0[pos] + torch.arange(total, device=r.device) - starts[pos]
         rr = r[pos]
         tk = grid[rr, kk]

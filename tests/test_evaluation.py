@@ -1,0 +1,208 @@
+"""Evaluation run: metrics against closed forms, table/summary/figures from a stored test set."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.linalg
+import torch
+from scipy.integrate import quad
+from scipy.optimize import brentq
+
+from torchtraj.errors import ConfigError, StoreError
+from torchtraj.evaluation import ReferenceCase, compare_runs, evaluate, evaluate_cases, load_testset, resolve_policy
+from torchtraj.ocp.store import TrajectoryStore
+from torchtraj.ocp.trajectory import Trajectory
+from torchtraj.simulation import LearnedPolicy, LinearFeedback, SwitchedPolicy, simulate
+from torchtraj.systems import DoubleIntegrator, ManutecR3, ops
+from torchtraj.systems.manutec_r3 import GEAR
+
+K_DI = np.array([[1.0, 2.0]])  # u = -(p + 2 v): double pole at -1, |u| <= 0.8 from the starts below
+A_DI = np.array([[0.0, 1.0], [-1.0, -2.0]])
+T_REF = 4.0
+
+
+def flow(x0, t):
+    """expm(A_DI t) x0 in closed form (critically damped)."""
+    return np.exp(-t) * np.array([[1 + t, t], [-t, 1 - t]]) @ x0
+
+
+def test_closed_form_flow():
+    assert np.allclose(flow(np.array([0.3, -0.7]), 1.7), scipy.linalg.expm(A_DI * 1.7) @ [0.3, -0.7])
+
+
+def di_reference(x0, n=2001) -> Trajectory:
+    """The closed loop itself as 'optimal' reference on [0, 4] (so NMSE is ~0)."""
+    t = np.linspace(0.0, T_REF, n)
+    x = np.stack([flow(x0, s) for s in t])
+    u = -x @ K_DI.T
+    lagrange = quad(lambda s: 0.1 * (K_DI @ flow(x0, s))[0] ** 2, 0.0, T_REF, epsabs=1e-13)[0]
+    return Trajectory(t=t, x=x, u=u, costate=np.zeros_like(x), x_start=np.asarray(x0), final_time=T_REF,
+                      cost=T_REF + lagrange, success=True, status="closed form", lagrange_cost=lagrange)
+
+
+def di_cases():
+    return [ReferenceCase("a", di_reference(np.array([0.8, 0.0])), "g1", 0.8),
+            ReferenceCase("b", di_reference(np.array([0.0, 0.4])), "g1", 0.4),
+            ReferenceCase("c", di_reference(np.array([4.9, 2.9])), "g2", 5.7)]  # saturates and leaves the box
+
+
+def test_metrics_of_a_policy_that_reproduces_its_references():
+    system = DoubleIntegrator()
+    policy = LinearFeedback(K_DI, [0.0, 0.0], [0.0], control_box=system.control_box)
+    table, rollouts = evaluate_cases(policy, di_cases(), system, keep_rollouts=2, progress=False)
+    assert list(table["key"]) == ["a", "b", "c"]
+    for key, x0 in (("a", np.array([0.8, 0.0])), ("b", np.array([0.0, 0.4]))):
+        row = table.set_index("key").loc[key]
+        t_goal = brentq(lambda t, x0=x0: np.linalg.norm(flow(x0, t)) - 1e-3, 1.0, 3 * T_REF)
+        assert row["event"] == "reached_goal" and bool(row["success"]) and bool(row["reached"])
+        assert row["end_time"] == pytest.approx(t_goal, abs=1e-6)
+        assert row["time_to_goal"] == pytest.approx(t_goal, abs=1e-6)
+        assert row["final_distance"] == pytest.approx(1e-3, abs=1e-9)
+        assert row["end_time_ratio"] == pytest.approx(t_goal / T_REF, abs=1e-6)
+        assert row["nmse"] < 1e-10
+        sim_cost = quad(lambda s, x0=x0: 0.1 * (K_DI @ flow(x0, s))[0] ** 2, 0.0, t_goal, epsabs=1e-13)[0]
+        ref_cost = quad(lambda s, x0=x0: 0.1 * (K_DI @ flow(x0, s))[0] ** 2, 0.0, T_REF, epsabs=1e-13)[0]
+        assert row["cost_sim"] == pytest.approx(sim_cost, rel=1e-7)
+        assert row["cost_ratio"] == pytest.approx(sim_cost / ref_cost, rel=1e-7)
+        assert math.isnan(row["handover_time"])
+    c = table.set_index("key").loc["c"]
+    assert c["event"] == "left_box" and not c["success"] and not c["reached"]
+    assert c["nmse"] > 1e-3 and c["end_time"] <= c["event_time"]
+    assert len(rollouts) == 2 and rollouts[0]["x"].shape[1] == 2
+    assert rollouts[0]["t"][-1] == pytest.approx(table["event_time"][0])
+
+
+def test_evaluate_writes_table_summary_and_figures(tmp_path, monkeypatch):
+    store = TrajectoryStore(tmp_path / "testset")
+    for case in di_cases():
+        store.write(case.key, case.trajectory, meta={"group": case.group, "distance": case.distance})
+    store.write("failed", Trajectory.failed([1.0, 1.0], 1, "Infeasible_Problem_Detected"))
+    (tmp_path / "di_policy.py").write_text(
+        "from torchtraj.simulation import LinearFeedback\n"
+        "from torchtraj.systems import DoubleIntegrator\n"
+        "def make():\n"
+        "    return LinearFeedback([[1.0, 2.0]], [0.0, 0.0], [0.0], DoubleIntegrator().control_box)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "eval"
+    summary = evaluate("di_policy:make", tmp_path / "testset", out, system="double_integrator",
+                       n_plot=2, progress=False)
+    table = pd.read_csv(out / "per_trajectory.csv")
+    assert list(table["key"]) == ["a", "b", "c"]  # the failed reference solve is skipped
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["overall"]["successes"] == summary["overall"]["successes"] == 2
+    assert on_disk["groups"]["g1"]["successes"] == 2 and on_disk["groups"]["g2"]["successes"] == 0
+    assert on_disk["groups"]["g2"]["events"] == {"left_box": 1}
+    assert on_disk["settings"]["n_cases"] == 3
+    for name in ("fig2_evaluation.png", "fig3_evaluation.png", "trajectories_joint_space.png"):
+        assert (out / name).stat().st_size > 10_000
+    assert not (out / "tip_path_cartesian.png").exists()  # no kinematic chain for the double integrator
+    # a second run side by side (Fig. 3 comparison)
+    evaluate("di_policy:make", tmp_path / "testset", tmp_path / "eval_rk4", system="double_integrator",
+             method="rk4", step_size=5e-3, n_plot=0, progress=False)
+    paths = compare_runs([out, tmp_path / "eval_rk4"], tmp_path / "compare", labels=["dopri5", "rk4"])
+    assert all(p.stat().st_size > 10_000 for p in paths)
+    rk4 = pd.read_csv(tmp_path / "eval_rk4" / "per_trajectory.csv")
+    assert np.allclose(rk4["end_time"], table["end_time"], atol=1e-4)
+
+
+class _GravityPD:
+    """Stand-in approximator: gravity compensation plus a joint PD law, a slow, damped approach."""
+
+    def __init__(self, system, kp=300.0, kd=300.0):
+        self.system, self.kp, self.kd = system, kp, kd
+
+    def predict_mean(self, x):
+        q, qd = x[:, :3], x[:, 3:]
+        g = torch.stack(self.system.gravity_terms(list(q.unbind(-1)), ops.TORCH), -1)
+        tau = g - self.kp * (q - torch.as_tensor(self.system.x_goal[:3]).to(x)) - self.kd * qd
+        return tau / torch.tensor(GEAR).to(x)
+
+
+def _near_goal_cases(system, policy, n=2):
+    """Stand-in references: the stand-in's own rollouts from rest, 0.3 rad from the goal."""
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(n, 6))
+    d[:, 3:] = 0.0
+    d[:, 1] = np.abs(d[:, 1])  # q2 of the goal lies near its bound: move away from it
+    x0 = system.x_goal + 0.3 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    grid = torch.linspace(0, 1.5, 301, dtype=torch.float64)
+    ref = simulate(system, policy, torch.tensor(x0), 1.5, grid, rtol=1e-6, atol=1e-7)
+    cases = []
+    for b in range(n):
+        x, u = ref.x[b].numpy(), ref.u[b].numpy()
+        lagrange = float(np.trapezoid(1e-3 * (u ** 2).sum(-1), grid.numpy()))
+        traj = Trajectory(t=grid.numpy(), x=x, u=u, costate=np.zeros_like(x), x_start=x0[b], final_time=1.5,
+                          cost=1.5 + lagrange, success=True, status="stand-in", lagrange_cost=lagrange)
+        cases.append(ReferenceCase(f"m{b}", traj, "d0.3", 0.3))
+    return cases
+
+
+def test_handover_on_the_manutec_r3(tmp_path):
+    system = ManutecR3()
+    approx = _GravityPD(system)
+    cases = _near_goal_cases(system, LearnedPolicy(approx, system.control_box))
+    policy = resolve_policy(approx, system, handover=True)
+    assert isinstance(policy, SwitchedPolicy) and isinstance(policy.learned, LearnedPolicy)
+    opts = {"handover": True, "rtol": 1e-6, "atol": 1e-7, "n_grid": 201, "progress": False}
+    table, _ = evaluate_cases(policy, cases, system, **opts)
+    # the PI transient from the c_in ball: row 0 overshoots ||x - x_goal|| = 0.6, row 1 settles
+    assert list(table["event"]) == ["left_pi_region", "reached_goal"]
+    assert list(table["success"]) == [False, True] and list(table["reached"]) == [False, True]
+    assert bool((table["handover_time"] > 0).all())
+    assert table["time_to_goal"][1] > table["handover_time"][1] and table["time_to_goal"][1] < 10.0
+    assert table["event_time"][0] - table["handover_time"][0] < 0.2
+    # measuring the exit by the joint distance keeps row 0 in the PI region until the goal
+    policy = resolve_policy(approx, system, handover=True, exit_distance="joints")
+    table, rollouts = evaluate_cases(policy, cases, system, keep_rollouts=2, **opts)
+    assert list(table["event"]) == ["reached_goal"] * 2
+    from torchtraj.evaluation import plots
+
+    assert plots.plot_tip_path(rollouts, system, tmp_path / "tip.png").stat().st_size > 10_000
+
+
+def test_optimal_manutec_r3_references(tmp_path):
+    """Two real optimal references (direct collocation + IPOPT) through the whole pipeline."""
+    from torchtraj.ocp import DirectCollocation
+
+    system = ManutecR3()
+    solver = DirectCollocation(system, system.point_to_point(), method="hermite_simpson", intervals=30)
+    store = TrajectoryStore(tmp_path / "testset")
+    for i, dx in enumerate(([0.05, 0, 0, 0, 0, 0], [0, 0.05, 0, 0, 0, 0])):
+        traj = solver.solve(system.x0 + np.array(dx))
+        assert traj.success
+        store.write(f"ref-{i}", traj, meta={"group": "d0.05", "distance": 0.05})
+    summary = evaluate(_GravityPD(system), tmp_path / "testset", tmp_path / "eval", rtol=1e-6, atol=1e-7,
+                       n_grid=301, n_plot=2, progress=False)
+    table = pd.read_csv(tmp_path / "eval" / "per_trajectory.csv")
+    refs = store.load_all()
+    assert np.allclose(table["cost_ref"], [r.lagrange_cost for r in refs])
+    assert np.allclose(table["t_f_ref"], [r.final_time for r in refs])
+    # the slow stand-in runs to the horizon 3 t_f without reaching the goal
+    assert list(table["event"]) == ["horizon", "horizon"]
+    assert bool((table["end_time"] <= 3 * table["t_f_ref"] + 1e-12).all())
+    assert bool((table["nmse"] > 0).all()) and bool(np.isfinite(table["cost_ratio"]).all())
+    assert summary["groups"]["d0.05"]["n"] == 2
+    for name in ("fig2_evaluation.png", "fig3_evaluation.png", "trajectories_joint_space.png",
+                 "tip_path_cartesian.png"):
+        assert (tmp_path / "eval" / name).stat().st_size > 10_000
+
+
+def test_policy_and_testset_errors(tmp_path):
+    system = DoubleIntegrator()
+    with pytest.raises(ConfigError, match="entry point"):
+        resolve_policy("not_an_entry_point", system)
+    with pytest.raises(ConfigError, match="cannot import"):
+        resolve_policy("no_such_module_xyz:make", system)
+    with pytest.raises(ConfigError, match="no attribute"):
+        resolve_policy("torchtraj.simulation:NoSuchThing", system)
+    with pytest.raises(ConfigError, match="cannot make a policy"):
+        resolve_policy(object(), system)
+    with pytest.raises(StoreError, match="not a trajectory store"):
+        load_testset(tmp_path)
+    with pytest.raises(StoreError, match="no successful"):
+        load_testset([Trajectory.failed([0.0, 0.0], 1, "failed")])
