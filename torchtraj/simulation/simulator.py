@@ -16,6 +16,12 @@ Discrete policy transitions (the hand-over to the PI controller) are located
 the same way and applied between accepted steps.  States are reported on a
 requested grid by the integrator's dense output; grid points after a row's
 event hold NaN.
+
+An event is noticed when its guard is non-negative at the end of an accepted
+step; a guard that becomes positive and negative again within one step (passing
+through a ball in one step) goes unnoticed.  Steps at the default tolerances are
+short on the Manutec r3; pass ``max_step`` where the solution is so smooth that
+steps grow large (e.g. polynomial solutions of the double integrator).
 """
 
 from __future__ import annotations
