@@ -122,6 +122,20 @@ def test_manutec_costate0_matches_finite_difference_gradient(robot):
     assert np.all(np.isfinite(traj.costate))
 
 
+def test_manutec_interior_costates_match_the_value_gradient_of_the_remaining_problem(robot):
+    """Principle of optimality: the problem is autonomous with free t_f, so lambda(t_k) is
+    dJ*/dx of the problem started at x(t_k); that gradient is the exact lambda(0) of a new solve."""
+    solver = DirectCollocation(robot, robot.point_to_point(), method="hermite_simpson", intervals=30,
+                               ipopt_options={"tol": 1e-10})
+    traj = solver.solve(robot.x0)
+    for k in (15, 30):
+        rest = solver.solve(np.clip(traj.x[k], robot.state_box.lower, robot.state_box.upper))
+        assert rest.success
+        assert rest.final_time == pytest.approx(traj.final_time - traj.t[k], abs=1e-4)
+        err = np.linalg.norm(traj.costate[k] - rest.costate[0]) / np.linalg.norm(rest.costate[0])
+        assert err < 3e-3, (k, err)
+
+
 def test_manutec_optimum_agrees_across_transcriptions(robot):
     """Costs of the finer grids agree to 1e-4 relative; final times to 1e-4 s."""
     problem = robot.point_to_point()
