@@ -10,6 +10,8 @@ from approximators.filters import DataFilter
 from approximators.neural import NeuralApproximator
 from torchtraj.errors import ConfigError
 
+CHUNK = 1024  # states per batch of MC passes
+
 
 class MCDropoutMLP(NeuralApproximator):
     """MLP with dropout after every hidden layer; the posterior is the mean and variance of ``num_samples`` passes.
@@ -31,6 +33,8 @@ class MCDropoutMLP(NeuralApproximator):
         patience: early-stopping patience in epochs on the validation split (0: off).
         val_fraction: share of the data held out for validation/early stopping.
         warm_start: start a refit from the previous weights instead of a fresh seeded initialisation.
+        fast_mean: let :meth:`predict_mean` use the dropout-free network (standard weight-scaling
+            inference, ``num_samples`` times cheaper) instead of the MC mean; ``posterior`` is unchanged.
         progress: show Lightning's progress bar.
         accelerator: Lightning accelerator, ``"auto"`` follows the data's device.
         data_filter: filter :meth:`add_data` applies (default: none).
@@ -52,6 +56,7 @@ class MCDropoutMLP(NeuralApproximator):
         patience: int = 50,
         val_fraction: float = 0.1,
         warm_start: bool = False,
+        fast_mean: bool = False,
         progress: bool = False,
         accelerator: str = "auto",
         data_filter: DataFilter | None = None,
@@ -70,10 +75,12 @@ class MCDropoutMLP(NeuralApproximator):
         )
         self.dropout = float(dropout)
         self.num_samples = int(num_samples)
+        self.fast_mean = bool(fast_mean)
         self._masks: list[torch.Tensor] | None = None
 
     def _init_args(self) -> dict[str, Any]:
-        return {**self._common_args(), "dropout": self.dropout, "num_samples": self.num_samples}
+        return {**self._common_args(), "dropout": self.dropout, "num_samples": self.num_samples,
+                "fast_mean": self.fast_mean}
 
     def _on_new_network(self) -> None:
         gen = torch.Generator().manual_seed(self.seed + 7919)
@@ -84,14 +91,20 @@ class MCDropoutMLP(NeuralApproximator):
         return self._net(xn, masks=self._masks)
 
     def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
-        return self._passes(xn).mean(dim=0)
+        if self.fast_mean:
+            return self._net(xn)[0]
+        return torch.cat([self._passes(c).mean(dim=0) for c in xn.split(CHUNK)])
 
     def _posterior(self, xn: torch.Tensor):
-        out = self._passes(xn)
+        means, variances = [], []
+        for chunk in xn.split(CHUNK):  # bounds the (T, chunk, width) activations
+            out = self._passes(chunk)
+            means.append(out.mean(dim=0))
+            variances.append(out.var(dim=0, correction=1))
         gen = torch.Generator().manual_seed(self.seed + 1)
         net = self._net
 
         def sampler(num: int) -> torch.Tensor:
             return net(xn, masks=net.sample_masks(num, gen))
 
-        return out.mean(dim=0), out.var(dim=0, correction=1), sampler
+        return torch.cat(means), torch.cat(variances), sampler

@@ -184,3 +184,16 @@ def test_backend_selected_by_class_path(tmp_path, yaml_text, cls):
         assert model.kernel == "matern52" and isinstance(model.data_filter, QRFilter)
         assert model.data_filter.tol == 1e-8
         assert model.config()["data_filter"]["init_args"]["tol"] == 1e-8
+
+
+def test_fast_mean_uses_the_dropout_free_network():
+    x, u = make_data(100, seed=12)
+    mlp = MCDropoutMLP(dropout=0.1, fast_mean=True, **SMALL)
+    mlp.fit(x, u)
+    xt, _ = make_data(2000, seed=13)  # more than one chunk of MC passes
+    plain = mlp.output_standardizer.inverse(mlp._net(mlp.input_standardizer.transform(xt))[0])
+    torch.testing.assert_close(mlp.predict_mean(xt), plain)
+    post = mlp.posterior(xt)
+    assert post.mean.shape == (2000, 3)
+    # they differ by about the Monte Carlo error of 50 passes, stddev / sqrt(50)
+    assert (mlp.predict_mean(xt) - post.mean).abs().mean() < 0.3 * post.stddev.mean()
