@@ -69,6 +69,9 @@ def plot_fig2(tables: dict[str, pd.DataFrame], path: Path | str) -> Path:
     axes[0].set_xticks(range(len(groups)))
     axes[0].set_xticklabels(groups, rotation=30)
     axes[0].set_ylabel("successes")
+    largest = max(int((t["group"].astype(str) == g).sum()) for t in tables.values() for g in groups)
+    axes[0].set_ylim(0, max(1, largest) * 1.05)  # the top is the largest group's size
+    axes[0].yaxis.get_major_locator().set_params(integer=True)
     axes[0].set_title("successes per distance group")
     axes[0].legend(fontsize=8)
     for ax, column, title, log in ((axes[1], "final_distance", "final distance (13)", True),
