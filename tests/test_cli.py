@@ -16,6 +16,8 @@ BASE = CONFIGS / "manutec_r3_gp.yaml"
 def subcommand_for(path: Path) -> list[str]:
     """The argument list that uses ``path``: overlays are composed with the base config."""
     folder = path.parent.name
+    if folder == "study":
+        return ["report" if path.stem.endswith("_report") else "study", "--config", str(path)]
     if folder == "scenarios":
         return ["fit", "--config", str(BASE), "--config", str(path)]
     if folder in ("testsets", "evaluate"):

@@ -4,6 +4,8 @@
     torchtraj fit --config configs/manutec_r3_gp.yaml --config configs/scenarios/noAdj.yaml
     torchtraj evaluate --config configs/evaluate/quickstart.yaml
     torchtraj testset --config configs/testsets/distance_groups.yaml
+    torchtraj study --config configs/study/paper.yaml              # the paper's experiments
+    torchtraj report --config configs/study/paper_report.yaml
     torchtraj fit --config ... --print_config                   # the full resolved config
 
 Each subcommand is a method of :class:`Workbench` (LightningCLI's "trainer" slot);
@@ -116,6 +118,31 @@ class Workbench:
         return summary
 
 
+    def study(self, model: None = None, datamodule: None = None, **kwargs) -> list:
+        """Run a scenario x approximator x seed grid of learning runs and their evaluations
+        through an executor (resumable).
+
+        Arguments: those of :func:`torchtraj.study.run_study`.
+        """
+        from torchtraj.study import run_study
+
+        records = run_study(**kwargs)
+        failed = [r["name"] for r in records if "error" in r]
+        print(f"{len(records)} cells finished, {len(failed)} failed {failed if failed else ''}")
+        return records
+
+    def report(self, model: None = None, datamodule: None = None, **kwargs) -> Path:
+        """Tables (report.md) and the paper's figures from a study directory.
+
+        Arguments: those of :func:`torchtraj.study.write_report`.
+        """
+        from torchtraj.study import write_report
+
+        path = write_report(**kwargs)
+        print(f"report written to {path}")
+        return path
+
+
 def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> None:
     """``run.json``: the system and problem a run learned for (what :func:`load_policy` needs)."""
     info = {"system": system_name(system), "system_config": system.config(), "problem": problem.to_dict(),
@@ -137,7 +164,7 @@ class TorchTrajCLI(LightningCLI):
 
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
-        return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "testset")}
+        return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "testset", "study", "report")}
 
     def add_core_arguments_to_parser(self, parser) -> None:
         parser.add_class_arguments(Workbench, "trainer", instantiate=False, sub_configs=True)
@@ -153,7 +180,8 @@ class TorchTrajCLI(LightningCLI):
     def before_fit(self) -> None:
         run_dir = Path(self._get(self.config, "trainer")["run_dir"])
         run_dir.mkdir(parents=True, exist_ok=True)
-        text = self.parser.dump(self.config, skip_none=False)
+        # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run
+        text = self._parser("fit").dump(self.config["fit"], skip_none=False)
         atomic_write_bytes(RunDirectory(run_dir).config, text.encode())
 
 

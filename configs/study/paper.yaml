@@ -1,0 +1,34 @@
+# The paper's study (Sec. III) and the approximator comparison it leaves open.
+#   torchtraj testset --config configs/testsets/distance_groups.yaml
+#   torchtraj testset --config configs/testsets/previous_work.yaml
+#   torchtraj study --config configs/study/paper.yaml
+#   torchtraj report --config configs/study/paper_report.yaml
+out: results/paper
+base_configs:
+  gp: configs/manutec_r3_gp.yaml
+  mc_dropout: configs/manutec_r3_mc_dropout.yaml
+  ensemble: configs/manutec_r3_ensemble.yaml
+scenarios:
+  full: configs/scenarios/full.yaml
+  noAdj: configs/scenarios/noAdj.yaml
+  noSens: configs/scenarios/noSens.yaml
+  noSim: configs/scenarios/noSim.yaml
+  noHalt: configs/scenarios/noHalt.yaml
+  previous: configs/scenarios/previous.yaml
+grid:
+  - {scenarios: [full, noAdj, noSens, noSim, noHalt, previous], approximators: [gp], seeds: [0]}   # III-A, III-B
+  - {scenarios: [full], approximators: [gp, mc_dropout, ensemble], seeds: [0, 1, 2]}              # the comparison
+evaluations:
+  distance_groups:          # Sec. III-A: no hand-over
+    testset: data/cache/testsets/distance_groups
+  previous_work:            # Sec. III-B: no hand-over
+    testset: data/cache/testsets/previous_work
+  previous_work_lqr:        # Sec. III-C: hand-over, exit rule as specified (||x - x_goal|| > c_out)
+    testset: data/cache/testsets/previous_work
+    handover: true
+  previous_work_lqr_joints: # Sec. III-C variant: exit measured on the joint positions
+    testset: data/cache/testsets/previous_work
+    handover: true
+    exit_distance: joints
+executor: process
+workers: 2

@@ -1,0 +1,151 @@
+"""Run a grid of learning runs (scenario x approximator x seed) and evaluate each on test sets.
+
+Each cell is one ``torchtraj fit`` (a base config per approximator plus a scenario overlay,
+``seed_everything`` set to the seed) followed by ``torchtraj evaluate`` for every requested
+evaluation.  Cells run side by side through the project's executors (``serial``,
+``process`` or ``ray``); every cell's run directory resumes, and an evaluation whose
+``summary.json`` exists is not repeated, so an interrupted study continues where it stopped.
+
+    study/<scenario>__<approximator>__seed<k>/run/          the learning run
+    study/<scenario>__<approximator>__seed<k>/<evaluation>/ per_trajectory.csv, summary.json, figures
+    study/cells.json                                        one record per cell (wall times, paths)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from itertools import product
+from pathlib import Path
+
+from torchtraj.errors import ConfigError
+from torchtraj.learning.rundir import atomic_write_bytes
+
+log = logging.getLogger("torchtraj.study")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One learning run of a study."""
+
+    scenario: str
+    approximator: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}__{self.approximator}__seed{self.seed}"
+
+
+@dataclass
+class CellTask:
+    """Plain data a worker needs to run one cell (picklable)."""
+
+    cell: Cell
+    out: str
+    configs: list[str]
+    evaluations: dict[str, dict]
+    fit_overrides: list[str] = field(default_factory=list)
+
+
+def cells_of(grid: list[dict]) -> list[Cell]:
+    """The cells of ``grid``: a list of blocks ``{scenarios: [...], approximators: [...], seeds: [...]}``;
+    cells appearing in several blocks run once."""
+    out: list[Cell] = []
+    for block in grid:
+        unknown = set(block) - {"scenarios", "approximators", "seeds"}
+        if unknown:
+            raise ConfigError(f"grid block has unknown key(s) {sorted(unknown)}")
+        for s, a, k in product(block["scenarios"], block["approximators"], block["seeds"]):
+            cell = Cell(str(s), str(a), int(k))
+            if cell not in out:
+                out.append(cell)
+    return out
+
+
+def run_cell(task: CellTask) -> dict:
+    """Fit and evaluate one cell in this process (resumable); returns its record."""
+    import torch
+
+    from torchtraj.cli import TorchTrajCLI
+
+    torch.set_num_threads(1)
+    cell_dir = Path(task.out) / task.cell.name
+    run_dir = cell_dir / "run"
+    record = {**asdict(task.cell), "name": task.cell.name, "run_dir": str(run_dir), "evaluations": {}}
+    args = ["fit"]
+    for config in task.configs:
+        args += ["--config", config]
+    args += ["--seed_everything", str(task.cell.seed), "--trainer.run_dir", str(run_dir),
+             "--trainer.progress", "false", "--trainer.logger", "none", *task.fit_overrides]
+    start = time.perf_counter()
+    TorchTrajCLI(args=args)
+    record["fit_wall_time"] = time.perf_counter() - start
+    for name, settings in task.evaluations.items():
+        out_dir = cell_dir / name
+        summary_path = out_dir / "summary.json"
+        start = time.perf_counter()
+        if not summary_path.exists():
+            eval_args = ["evaluate", "--policy", str(run_dir), "--out_dir", str(out_dir), "--label",
+                         task.cell.name, "--progress", "false"]
+            for key, value in settings.items():
+                eval_args += [f"--{key}", json.dumps(value) if not isinstance(value, str) else value]
+            TorchTrajCLI(args=eval_args)
+        record["evaluations"][name] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start}
+    return record
+
+
+def _failed(task: CellTask, reason: str) -> dict:
+    return {**asdict(task.cell), "name": task.cell.name, "error": reason}
+
+
+def run_study(
+    out: Path = Path("results/study"),
+    base_configs: dict[str, str] | None = None,
+    scenarios: dict[str, str] | None = None,
+    grid: list[dict] | None = None,
+    evaluations: dict[str, dict] | None = None,
+    fit_overrides: list[str] | None = None,
+    executor: str = "process",
+    workers: int | None = None,
+) -> list[dict]:
+    """Run every cell of ``grid`` and its evaluations; returns the cell records (also in ``cells.json``).
+
+    Args:
+        out: the study directory.
+        base_configs: approximator name -> fit config (e.g. ``gp: configs/manutec_r3_gp.yaml``).
+        scenarios: scenario name -> overlay config (e.g. ``noAdj: configs/scenarios/noAdj.yaml``).
+        grid: blocks of ``scenarios`` x ``approximators`` x ``seeds``.
+        evaluations: evaluation name -> arguments of ``torchtraj evaluate`` (``testset``, ``handover``, ...).
+        fit_overrides: extra command-line arguments of every ``fit`` (e.g. ``["--budget", "10"]``).
+        executor, workers: how cells run side by side (``serial``, ``process`` or ``ray``).
+    """
+    from torchtraj.parallel import make_executor
+
+    base_configs, scenarios = dict(base_configs or {}), dict(scenarios or {})
+    cells = cells_of(grid or [])
+    for cell in cells:
+        if cell.approximator not in base_configs:
+            raise ConfigError(f"cell {cell.name}: no base config for approximator {cell.approximator!r}; "
+                              f"known: {sorted(base_configs)}")
+        if cell.scenario not in scenarios:
+            raise ConfigError(f"cell {cell.name}: unknown scenario {cell.scenario!r}; known: {sorted(scenarios)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [CellTask(cell, str(out), [base_configs[cell.approximator], scenarios[cell.scenario]],
+                      dict(evaluations or {}), list(fit_overrides or [])) for cell in cells]
+    records: list[dict | None] = [None] * len(tasks)
+
+    def on_result(i: int, record: dict) -> None:
+        records[i] = record
+        log.info("cell %s done: %s", tasks[i].cell.name, record.get("error", "ok"))
+        done = [r for r in records if r is not None]
+        atomic_write_bytes(out / "cells.json", json.dumps(done, indent=1).encode())
+
+    def on_failure(i: int, task: CellTask, reason: str) -> dict:
+        return _failed(task, reason)
+
+    make_executor(executor, workers).map(run_cell, tasks, on_result, on_failure=on_failure)
+    return [r for r in records if r is not None]
