@@ -1,0 +1,65 @@
+"""Every notebook in notebooks/ runs top to bottom in a kernel of this Python, without an error."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+pytest.importorskip("ipykernel")
+
+NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+KERNEL = "torchtraj-test"
+TIMEOUT_S = 600  # per cell; the notebooks take seconds to tens of seconds in total
+
+
+@pytest.fixture(scope="module")
+def kernel_env(tmp_path_factory):
+    """A kernelspec running *this* interpreter (so a fresh venv works without registering one)."""
+    root = tmp_path_factory.mktemp("jupyter")
+    spec = root / "kernels" / KERNEL
+    spec.mkdir(parents=True)
+    (spec / "kernel.json").write_text(json.dumps({
+        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "torchtraj tests", "language": "python",
+        "env": {"MPLBACKEND": "Agg", "TQDM_DISABLE": "1"},
+    }))
+    return root
+
+
+def test_there_are_notebooks():
+    names = [p.name for p in NOTEBOOKS]
+    assert "01_system_and_optimal_trajectory.ipynb" in names and "02_strategies.ipynb" in names
+
+
+def test_notebooks_are_stored_without_outputs():
+    for path in NOTEBOOKS:
+        nb = nbformat.read(path, as_version=4)
+        dirty = [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and (c.outputs or c.execution_count)]
+        assert not dirty, f"{path.name}: clear the outputs of cells {dirty} before committing"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs(path, kernel_env, tmp_path, monkeypatch):
+    monkeypatch.setenv("JUPYTER_PATH", str(kernel_env))
+    monkeypatch.setenv("TORCHTRAJ_NOTEBOOK_OUT", str(tmp_path / "out"))
+    nb = nbformat.read(path, as_version=4)
+    # first, prove the kernel is this interpreter (its packages, this checkout)
+    check = (f"import sys, os\nassert sys.executable == {sys.executable!r}, sys.executable\n"
+             f"assert sys.prefix == {sys.prefix!r}, sys.prefix\n")
+    nb.cells.insert(0, nbformat.v4.new_code_cell(check))
+    client = nbclient.NotebookClient(nb, kernel_name=KERNEL, timeout=TIMEOUT_S,
+                                     resources={"metadata": {"path": str(tmp_path)}})
+    try:
+        client.execute()
+    except nbclient.exceptions.CellExecutionError as exc:
+        pytest.fail(f"{path.name}: a cell failed\n{exc}")
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
+    assert not errors
+    images = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    assert images > 0, f"{path.name} drew no figure"
+    if os.environ.get("TORCHTRAJ_KEEP_EXECUTED"):  # for looking at the figures: a folder to write into
+        nbformat.write(nb, Path(os.environ["TORCHTRAJ_KEEP_EXECUTED"]) / path.name)
