@@ -45,7 +45,7 @@ class Pendulum(ControlSystem):
     control_names = ("torque",)
 
     def __init__(self, mass: float = 1.0, length: float = 1.0, damping: float = 0.1,
-                 gravity: float = 9.81, u_max: float = 5.0, x_max: tuple[float, float] = (6.0, 8.0)):
+                 gravity: float = 9.81, u_max: float = 8.0, x_max: tuple[float, float] = (6.0, 8.0)):
         self.mass, self.length, self.damping = float(mass), float(length), float(damping)
         self.gravity, self.u_max = float(gravity), float(u_max)
         self.x_max = tuple(float(v) for v in x_max)
