@@ -33,16 +33,22 @@ _OPTIMIZERS = ("lbfgs", "adam")
 class _BatchGPModel(gpytorch.models.ExactGP):
     """``n_out`` independent GPs over the same inputs, as one GPyTorch batch of shape ``(n_out,)``."""
 
-    def __init__(self, x: torch.Tensor, y: torch.Tensor, likelihood, kernel: str, n_out: int) -> None:
+    def __init__(self, x: torch.Tensor, y: torch.Tensor, likelihood, kernel: str, n_out: int,
+                 lengthscale_lower: float = 0.0, lengthscale_prior: tuple[float, float] | None = None) -> None:
         # x (N, d) is expanded to (n_out, N, d) (a view); y is (n_out, N)
         super().__init__(x.expand(n_out, *x.shape), y, likelihood)
         batch = torch.Size([n_out])
         d = x.shape[-1]
+        options = {"ard_num_dims": d, "batch_shape": batch}
+        if lengthscale_lower > 0:
+            options["lengthscale_constraint"] = gpytorch.constraints.GreaterThan(lengthscale_lower)
+        if lengthscale_prior is not None:
+            options["lengthscale_prior"] = gpytorch.priors.GammaPrior(*lengthscale_prior)
         if kernel == "rbf":
-            base = gpytorch.kernels.RBFKernel(ard_num_dims=d, batch_shape=batch)
+            base = gpytorch.kernels.RBFKernel(**options)
         else:
             nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}[kernel]
-            base = gpytorch.kernels.MaternKernel(nu=nu, ard_num_dims=d, batch_shape=batch)
+            base = gpytorch.kernels.MaternKernel(nu=nu, **options)
         self.mean_module = gpytorch.means.ConstantMean(batch_shape=batch)
         self.covar_module = gpytorch.kernels.ScaleKernel(base, batch_shape=batch)
 
@@ -67,6 +73,14 @@ class ExactGP(Approximator):
         noise_init: initial Gaussian noise variance (standardised outputs).
         noise_lower: lower bound of the noise variance.
         lengthscale_init: initial ARD lengthscale (standardised inputs).
+        lengthscale_lower: lower bound of the ARD lengthscales (standardised inputs). Data along a
+            few trajectories leave lengthscales poorly determined, and an unbounded fit (warm-started
+            from a fit on one trajectory) can collapse to ~0.005, interpolating the data with a useless
+            policy in between; 0 disables the bound.
+        lengthscale_prior: ``[concentration, rate]`` of a Gamma prior on the lengthscales (the fit
+            then maximises the marginal likelihood plus the log prior, as BoTorch does by default);
+            ``None`` for plain maximum likelihood.  Default Gamma(3, 6) (mean 0.5), which keeps the
+            lengthscales of data on a few trajectories from degenerating.
         optimizer: ``"lbfgs"`` (default) or ``"adam"``.
         max_iter: optimiser iterations of a cold fit.
         warm_max_iter: iterations of a warm-started refit (the data grew).
@@ -85,6 +99,8 @@ class ExactGP(Approximator):
         noise_init: float = 1e-4,
         noise_lower: float = 1e-6,
         lengthscale_init: float = 1.0,
+        lengthscale_lower: float = 0.05,
+        lengthscale_prior: list[float] | None = (3.0, 6.0),
         optimizer: str = "lbfgs",
         max_iter: int = 100,
         warm_max_iter: int = 30,
@@ -101,6 +117,9 @@ class ExactGP(Approximator):
             raise ConfigError(f"ExactGP: optimizer must be one of {_OPTIMIZERS}, got {optimizer!r}")
         if not (noise_lower > 0 and noise_init > noise_lower):
             raise ConfigError(f"ExactGP: need 0 < noise_lower < noise_init, got {noise_lower}, {noise_init}")
+        if not 0 <= lengthscale_lower < lengthscale_init:
+            raise ConfigError(f"ExactGP: need 0 <= lengthscale_lower < lengthscale_init, got {lengthscale_lower}, "
+                              f"{lengthscale_init}")
         for name, value in (("lengthscale_init", lengthscale_init), ("lr", lr)):
             if not value > 0:
                 raise ConfigError(f"ExactGP: {name} must be > 0, got {value}")
@@ -111,6 +130,11 @@ class ExactGP(Approximator):
         self.noise_init = float(noise_init)
         self.noise_lower = float(noise_lower)
         self.lengthscale_init = float(lengthscale_init)
+        self.lengthscale_lower = float(lengthscale_lower)
+        if lengthscale_prior is not None and (len(lengthscale_prior) != 2 or min(lengthscale_prior) <= 0):
+            raise ConfigError(f"ExactGP: lengthscale_prior must be [concentration > 0, rate > 0], "
+                              f"got {lengthscale_prior}")
+        self.lengthscale_prior = None if lengthscale_prior is None else [float(v) for v in lengthscale_prior]
         self.optimizer = optimizer
         self.max_iter = int(max_iter)
         self.warm_max_iter = int(warm_max_iter)
@@ -126,6 +150,8 @@ class ExactGP(Approximator):
             "noise_init": self.noise_init,
             "noise_lower": self.noise_lower,
             "lengthscale_init": self.lengthscale_init,
+            "lengthscale_lower": self.lengthscale_lower,
+            "lengthscale_prior": self.lengthscale_prior,
             "optimizer": self.optimizer,
             "max_iter": self.max_iter,
             "warm_max_iter": self.warm_max_iter,
@@ -143,7 +169,8 @@ class ExactGP(Approximator):
             batch_shape=torch.Size([n_out]),
             noise_constraint=gpytorch.constraints.GreaterThan(self.noise_lower),
         )
-        model = _BatchGPModel(xn, un.T.contiguous(), likelihood, self.kernel, n_out)
+        model = _BatchGPModel(xn, un.T.contiguous(), likelihood, self.kernel, n_out, self.lengthscale_lower,
+                              None if self.lengthscale_prior is None else tuple(self.lengthscale_prior))
         model = model.to(device=xn.device, dtype=xn.dtype)
         if hyper is not None:
             model.load_state_dict({k: v.to(device=xn.device, dtype=xn.dtype) for k, v in hyper.items()})

@@ -112,7 +112,7 @@ def test_qr_filter_may_drop_earlier_points_and_reports_it():
 def test_qr_filter_uses_the_gp_kernel():
     x, _ = make_data(80, seed=4)
     u = torch.stack([torch.sin(2 * x[:, 0]), x[:, 1] ** 2, x[:, 0] * x[:, 1]], dim=1)  # only x0, x1 matter
-    gp = ExactGP(max_iter=30)
+    gp = ExactGP(max_iter=30, lengthscale_prior=None)  # plain ML: irrelevant inputs get long lengthscales
     gp.fit(x, u)
     x_new, _ = make_data(40, seed=5)
     with_gp = QRFilter(tol=1e-9).select(x, x_new, kernel=gp)

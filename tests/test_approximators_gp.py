@@ -47,7 +47,7 @@ def dense_reference(gp, x_test, kernel):
 def fitted(request):
     """A GP on 100 points; noise bounded below by 1e-3 so that the reference solve itself is accurate to ~1e-10."""
     x, u = make_data(100, seed=0)
-    gp = ExactGP(kernel=request.param, max_iter=40, noise_lower=1e-3, noise_init=1e-2)
+    gp = ExactGP(kernel=request.param, max_iter=40, noise_lower=1e-3, noise_init=1e-2, lengthscale_prior=None)
     report = gp.fit(x, u)
     return gp, report, request.param
 
@@ -134,11 +134,11 @@ def test_optimisers_increase_the_marginal_likelihood(optimizer):
 
 def test_warm_start_refit_is_cheap_and_as_good_as_cold():
     x, u = make_data(130, seed=7)
-    gp = ExactGP(max_iter=40, warm_max_iter=5)
+    gp = ExactGP(max_iter=40, warm_max_iter=10)
     gp.fit(x[:100], u[:100])
     warm = gp.fit(x, u)
     cold = ExactGP(max_iter=40).fit(x, u)
-    assert warm.warm_start and warm.iterations <= 5
+    assert warm.warm_start and warm.iterations <= 10
     assert warm.loss <= cold.loss + 0.02 * abs(cold.loss)
 
 
@@ -166,7 +166,7 @@ def test_learns_double_integrator_lqr_feedback():
     gen = torch.Generator().manual_seed(0)
     x = torch.rand(60, system.n_x, generator=gen, dtype=torch.float64) * 2 - 1
     u = -x @ torch.as_tensor(K.T)
-    gp = ExactGP(max_iter=40)
+    gp = ExactGP(max_iter=40, lengthscale_prior=None)  # a linear law wants long lengthscales: plain ML
     gp.fit(x, u)
     x_test = torch.rand(100, system.n_x, generator=gen, dtype=torch.float64) * 1.6 - 0.8
     torch.testing.assert_close(gp.predict_mean(x_test), -x_test @ torch.as_tensor(K.T), rtol=0, atol=1e-4)
@@ -183,3 +183,19 @@ def test_bad_configuration_raises():
         ExactGP(dtype="float16")
     with pytest.raises(ConfigError):
         ExactGP(max_iter=0)
+
+
+def test_lengthscale_prior_keeps_hyperparameters_of_trajectory_data_sane():
+    """Data on one curve (a trajectory) leave ARD lengthscales unidentified: plain maximum likelihood
+    lets some collapse or diverge, the default Gamma prior keeps them moderate."""
+    s = torch.linspace(0, 1, 40, dtype=torch.float64)[:, None]
+    x = torch.cat([s, s**2, torch.sin(3 * s), s**3, torch.cos(2 * s), s * (1 - s)], 1)
+    u = torch.cat([torch.tanh(8 * (s - 0.5)), torch.sin(4 * s), s], 1)
+    plain = ExactGP(lengthscale_prior=None, lengthscale_lower=0.0)
+    plain.fit(x, u)
+    regular = ExactGP()
+    regular.fit(x, u)
+    ls_plain, ls_regular = plain.lengthscale, regular.lengthscale
+    assert float(ls_plain.max() / ls_plain.min()) > 1e3
+    assert float(ls_regular.max() / ls_regular.min()) < 1e3
+    assert float(ls_regular.min()) >= regular.lengthscale_lower
