@@ -10,6 +10,10 @@ solver:
     intervals: 50
 model:
   class_path: approximators.DeepEnsemble
+  init_args:
+    n_members: 5
+    max_epochs: 500
+    patience: 50
 strategies:
   - class_path: torchtraj.strategies.AdjointStrategy
     init_args: {mu: 0.1}

@@ -10,6 +10,9 @@ solver:
     intervals: 50
 model:
   class_path: approximators.MCDropoutMLP
+  init_args:
+    max_epochs: 500
+    patience: 50
 strategies:
   - class_path: torchtraj.strategies.AdjointStrategy
     init_args: {mu: 0.1}

@@ -1,7 +1,7 @@
 # The paper's study (Sec. III) and the approximator comparison it leaves open.
 #   torchtraj testset --config configs/testsets/distance_groups.yaml
 #   torchtraj testset --config configs/testsets/previous_work.yaml
-#   torchtraj study --config configs/study/paper.yaml
+#   torchtraj study --config configs/study/paper.yaml      (resumable: run it again to continue)
 #   torchtraj report --config configs/study/paper_report.yaml
 out: results/paper
 base_configs:
@@ -16,8 +16,14 @@ scenarios:
   noHalt: configs/scenarios/noHalt.yaml
   previous: configs/scenarios/previous.yaml
 grid:
-  - {scenarios: [full, noAdj, noSens, noSim, noHalt, previous], approximators: [gp], seeds: [0]}   # III-A, III-B
-  - {scenarios: [full], approximators: [gp, mc_dropout, ensemble], seeds: [0, 1, 2]}              # the comparison
+  # Sec. III-A: the five scenarios on the distance-group set
+  - {scenarios: [full, noAdj, noSens, noSim, noHalt], approximators: [gp], seeds: [0], evaluations: [distance_groups]}
+  # Sec. III-B / III-C: previous work, full, and full with the LQR-PI hand-over on the previous-work set
+  - {scenarios: [previous], approximators: [gp], seeds: [0], evaluations: [previous_work]}
+  - {scenarios: [full], approximators: [gp], seeds: [0],
+     evaluations: [previous_work, previous_work_lqr, previous_work_lqr_joints]}
+  # the comparison the paper leaves open: three approximators, three seeds
+  - {scenarios: [full], approximators: [gp, mc_dropout, ensemble], seeds: [0, 1, 2], evaluations: [distance_groups]}
 evaluations:
   distance_groups:          # Sec. III-A: no hand-over
     testset: data/cache/testsets/distance_groups

@@ -50,18 +50,25 @@ class CellTask:
     fit_overrides: list[str] = field(default_factory=list)
 
 
-def cells_of(grid: list[dict]) -> list[Cell]:
-    """The cells of ``grid``: a list of blocks ``{scenarios: [...], approximators: [...], seeds: [...]}``;
-    cells appearing in several blocks run once."""
-    out: list[Cell] = []
+def cells_of(grid: list[dict], evaluations: list[str]) -> dict[Cell, list[str]]:
+    """The cells of ``grid`` with the evaluations each one needs.
+
+    ``grid`` is a list of blocks ``{scenarios: [...], approximators: [...], seeds: [...]}`` with an
+    optional ``evaluations: [...]`` (default: all of ``evaluations``); a cell appearing in several
+    blocks runs once, with the union of their evaluations.
+    """
+    out: dict[Cell, list[str]] = {}
     for block in grid:
-        unknown = set(block) - {"scenarios", "approximators", "seeds"}
+        unknown = set(block) - {"scenarios", "approximators", "seeds", "evaluations"}
         if unknown:
             raise ConfigError(f"grid block has unknown key(s) {sorted(unknown)}")
+        wanted = list(block.get("evaluations", evaluations))
+        missing = sorted(set(wanted) - set(evaluations))
+        if missing:
+            raise ConfigError(f"grid block asks for unknown evaluation(s) {missing}; known: {sorted(evaluations)}")
         for s, a, k in product(block["scenarios"], block["approximators"], block["seeds"]):
-            cell = Cell(str(s), str(a), int(k))
-            if cell not in out:
-                out.append(cell)
+            names = out.setdefault(Cell(str(s), str(a), int(k)), [])
+            names += [name for name in wanted if name not in names]
     return out
 
 
@@ -80,6 +87,10 @@ def run_cell(task: CellTask) -> dict:
         args += ["--config", config]
     args += ["--seed_everything", str(task.cell.seed), "--trainer.run_dir", str(run_dir),
              "--trainer.progress", "false", "--trainer.logger", "none", *task.fit_overrides]
+    done = [name for name in task.evaluations if (cell_dir / name / "summary.json").exists()]
+    previous = cell_dir / "cell.json"
+    if len(done) == len(task.evaluations) and previous.exists():  # finished in an earlier session
+        return json.loads(previous.read_text())
     start = time.perf_counter()
     TorchTrajCLI(args=args)
     record["fit_wall_time"] = time.perf_counter() - start
@@ -94,6 +105,7 @@ def run_cell(task: CellTask) -> dict:
                 eval_args += [f"--{key}", json.dumps(value) if not isinstance(value, str) else value]
             TorchTrajCLI(args=eval_args)
         record["evaluations"][name] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start}
+    atomic_write_bytes(previous, json.dumps(record, indent=1).encode())
     return record
 
 
@@ -117,7 +129,7 @@ def run_study(
         out: the study directory.
         base_configs: approximator name -> fit config (e.g. ``gp: configs/manutec_r3_gp.yaml``).
         scenarios: scenario name -> overlay config (e.g. ``noAdj: configs/scenarios/noAdj.yaml``).
-        grid: blocks of ``scenarios`` x ``approximators`` x ``seeds``.
+        grid: blocks of ``scenarios`` x ``approximators`` x ``seeds`` (optionally ``evaluations``: a subset).
         evaluations: evaluation name -> arguments of ``torchtraj evaluate`` (``testset``, ``handover``, ...).
         fit_overrides: extra command-line arguments of every ``fit`` (e.g. ``["--budget", "10"]``).
         executor, workers: how cells run side by side (``serial``, ``process`` or ``ray``).
@@ -125,7 +137,8 @@ def run_study(
     from torchtraj.parallel import make_executor
 
     base_configs, scenarios = dict(base_configs or {}), dict(scenarios or {})
-    cells = cells_of(grid or [])
+    evaluations = dict(evaluations or {})
+    cells = cells_of(grid or [], list(evaluations))
     for cell in cells:
         if cell.approximator not in base_configs:
             raise ConfigError(f"cell {cell.name}: no base config for approximator {cell.approximator!r}; "
@@ -135,7 +148,8 @@ def run_study(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [CellTask(cell, str(out), [base_configs[cell.approximator], scenarios[cell.scenario]],
-                      dict(evaluations or {}), list(fit_overrides or [])) for cell in cells]
+                      {name: evaluations[name] for name in names}, list(fit_overrides or []))
+             for cell, names in cells.items()]
     records: list[dict | None] = [None] * len(tasks)
 
     def on_result(i: int, record: dict) -> None:
