@@ -135,7 +135,9 @@ class LearningLoop:
             raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
                               f"{state['fingerprint']} != {self.fingerprint}); use another run_dir")
         self.strategy.load_state_dict(state["strategy"])
-        if state.get("approximator") is not None:
+        if state.get("approximator_state") is not None:
+            self.approximator.load_state_dict(state["approximator_state"])
+        elif state.get("approximator") is not None:  # checkpoints of version 0.1.0 referenced a file
             self.approximator.load_state_dict(torch.load(self.dir.root / state["approximator"], weights_only=False))
         _set_rng_state(state["rng"])
         log.info("resuming %s at attempt %d (%d successful trajectories)", self.dir.root, state["attempt"],
@@ -230,7 +232,7 @@ class LearningLoop:
             path = self.dir.approximator_at(attempt)
             self.dir.save_torch(approx_state, path)
             self.dir.save_torch(approx_state, self.dir.latest_approximator)
-            state["approximator"] = str(path.relative_to(self.dir.root))
+            state["approximator_state"] = approx_state  # the checkpoint alone suffices to resume
         state["strategy"] = self.strategy.state_dict()
         state["rng"] = _rng_state()
         state["records"][-1]["bookkeeping_time"] = time.perf_counter() - t0
