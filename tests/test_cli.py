@@ -97,3 +97,17 @@ def test_print_config_shows_the_resolved_config(capsys):
     for key in ("class_path: approximators.ExactGP", "noise_lower", "class_path: torchtraj.strategies.HaltonStrategy",
                 "intervals: 50", "budget: 30"):
         assert key in out
+
+
+def test_executor_is_chosen_with_class_path(tmp_path):
+    from torchtraj.parallel import RayExecutor
+
+    overlay = tmp_path / "executor.yaml"
+    overlay.write_text("executor:\n  class_path: torchtraj.parallel.RayExecutor\n  init_args: {workers: 3}\n")
+    cli = TorchTrajCLI(args=["study", "--config", str(CONFIGS / "study" / "tiny.yaml"), "--config", str(overlay)],
+                       instantiate_only=True)
+    executor = cli.config_init["study"]["executor"]
+    assert isinstance(executor, RayExecutor) and executor.workers == 3
+    cli = TorchTrajCLI(args=["testset", "--config", str(CONFIGS / "testsets" / "quickstart.yaml")],
+                       instantiate_only=True)
+    assert cli.config_init["testset"]["executor"] == "process"  # names stay accepted

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, Union
 
 from tqdm.auto import tqdm
 
@@ -32,8 +32,8 @@ Task = Callable[..., Any]
 ResultCallback = Callable[[int, Any], None]
 FailureHook = Callable[[int, Any, str], Any]
 
-__all__ = ["Executor", "ProcessExecutor", "RayExecutor", "SerialExecutor", "TaskFailure", "make_executor",
-           "run_tasks"]
+__all__ = ["Executor", "ExecutorSpec", "ProcessExecutor", "RayExecutor", "SerialExecutor", "TaskFailure",
+           "make_executor", "run_tasks"]
 
 
 @dataclass(frozen=True)
@@ -207,8 +207,15 @@ class RayExecutor:
                 ray.shutdown()
 
 
-def make_executor(name: str, workers: int | None = None) -> Executor:
-    """``"serial"``, ``"process"`` or ``"ray"`` (config value ``executor:``)."""
+#: what a config may give as ``executor``: a name, or an executor with ``class_path``/``init_args``
+#: (e.g. ``{class_path: torchtraj.parallel.RayExecutor, init_args: {address: "ray://head:10001"}}``)
+ExecutorSpec = Union[str, SerialExecutor, ProcessExecutor, RayExecutor]  # noqa: UP007 - jsonargparse reads it
+
+
+def make_executor(name: ExecutorSpec, workers: int | None = None) -> Executor:
+    """``"serial"``, ``"process"`` or ``"ray"`` (config value ``executor:``), or an executor instance as is."""
+    if not isinstance(name, str):
+        return name
     if name == "serial":
         return SerialExecutor()
     if name == "process":

@@ -20,6 +20,7 @@ from torchtraj.errors import ConfigError
 from torchtraj.ocp.collocation import SolverSpec
 from torchtraj.ocp.parallel import solve_many
 from torchtraj.ocp.store import TrajectoryStore
+from torchtraj.parallel import ExecutorSpec
 from torchtraj.systems import make_system
 
 TESTSETS = ("distance_groups", "previous_work")
@@ -71,7 +72,7 @@ def generate_testset(
     intervals: int = 50,
     degree: int = 3,
     ipopt_options: dict | None = None,
-    executor: str = "process",
+    executor: ExecutorSpec = "process",
     workers: int | None = None,
     progress: bool = True,
 ) -> TrajectoryStore:

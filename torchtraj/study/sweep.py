@@ -22,6 +22,7 @@ from pathlib import Path
 
 from torchtraj.errors import ConfigError
 from torchtraj.learning.rundir import atomic_write_bytes
+from torchtraj.parallel import ExecutorSpec
 
 log = logging.getLogger("torchtraj.study")
 
@@ -120,7 +121,7 @@ def run_study(
     grid: list[dict] | None = None,
     evaluations: dict[str, dict] | None = None,
     fit_overrides: list[str] | None = None,
-    executor: str = "process",
+    executor: ExecutorSpec = "process",
     workers: int | None = None,
 ) -> list[dict]:
     """Run every cell of ``grid`` and its evaluations; returns the cell records (also in ``cells.json``).
