@@ -37,6 +37,7 @@ class DeepEnsemble(NeuralApproximator):
         warm_start: bool = False,
         progress: bool = False,
         accelerator: str = "auto",
+        num_threads: int = 1,
         data_filter: DataFilter | None = None,
         seed: int = 0,
         dtype: str = "float64",
@@ -47,7 +48,7 @@ class DeepEnsemble(NeuralApproximator):
             width=width, depth=depth, activation=activation, dropout=0.0, members=n_members, lr=lr,
             weight_decay=weight_decay, batch_size=batch_size, max_epochs=max_epochs, patience=patience,
             val_fraction=val_fraction, warm_start=warm_start, progress=progress, accelerator=accelerator,
-            data_filter=data_filter, seed=seed, dtype=dtype,
+            num_threads=num_threads, data_filter=data_filter, seed=seed, dtype=dtype,
         )
         self.n_members = int(n_members)
 

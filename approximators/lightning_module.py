@@ -106,6 +106,7 @@ def fit_regression(
     progress: bool = False,
     accelerator: str = "auto",
     dtype: torch.dtype = torch.float64,
+    num_threads: int = 1,
 ) -> dict:
     """Train ``module`` on ``data`` with a fresh ``lightning.Trainer``; early stopping on the validation split.
 
@@ -113,6 +114,10 @@ def fit_regression(
     ``epochs``, ``train_loss``, ``val_loss`` (best, or None) and ``best_epoch``;
     the module ends with its best weights.  Global RNG state is restored
     afterwards, so fits neither depend on nor disturb other random draws.
+    ``num_threads`` intra-op CPU threads during the fit (0: keep torch's
+    setting); small networks train fastest on one thread, and on a shared
+    machine OpenMP threads of tiny kernels spin and slow everything down
+    (10x measured with two cores and other jobs).
     """
     has_val = data.has_validation
     monitor = "val_loss" if has_val else "train_loss"
@@ -126,8 +131,11 @@ def fit_regression(
     fork_devices = [device.index or 0] if device.type == "cuda" else []
     default_dtype = torch.get_default_dtype()
     deterministic = torch.are_deterministic_algorithms_enabled()
+    threads = torch.get_num_threads()
     with torch.random.fork_rng(devices=fork_devices), quiet_lightning():
         torch.manual_seed(seed)
+        if num_threads > 0:
+            torch.set_num_threads(num_threads)
         try:
             trainer = L.Trainer(
                 max_epochs=max_epochs,
@@ -147,6 +155,7 @@ def fit_regression(
         finally:  # Trainer(deterministic=True) and precision="64-true" change process-wide settings
             torch.set_default_dtype(default_dtype)
             torch.use_deterministic_algorithms(deterministic)
+            torch.set_num_threads(threads)
     metrics = trainer.callback_metrics
     return {
         "epochs": int(trainer.current_epoch),

@@ -37,6 +37,7 @@ class MCDropoutMLP(NeuralApproximator):
             inference, ``num_samples`` times cheaper) instead of the MC mean; ``posterior`` is unchanged.
         progress: show Lightning's progress bar.
         accelerator: Lightning accelerator, ``"auto"`` follows the data's device.
+        num_threads: CPU threads while training (default 1, fastest for small nets; 0 keeps torch's).
         data_filter: filter :meth:`add_data` applies (default: none).
         seed: fixes initialisation, batch order, training dropout and prediction masks.
         dtype: ``"float64"`` (default) or ``"float32"``.
@@ -59,6 +60,7 @@ class MCDropoutMLP(NeuralApproximator):
         fast_mean: bool = False,
         progress: bool = False,
         accelerator: str = "auto",
+        num_threads: int = 1,
         data_filter: DataFilter | None = None,
         seed: int = 0,
         dtype: str = "float64",
@@ -71,7 +73,7 @@ class MCDropoutMLP(NeuralApproximator):
             width=width, depth=depth, activation=activation, dropout=dropout, members=1, lr=lr,
             weight_decay=weight_decay, batch_size=batch_size, max_epochs=max_epochs, patience=patience,
             val_fraction=val_fraction, warm_start=warm_start, progress=progress, accelerator=accelerator,
-            data_filter=data_filter, seed=seed, dtype=dtype,
+            num_threads=num_threads, data_filter=data_filter, seed=seed, dtype=dtype,
         )
         self.dropout = float(dropout)
         self.num_samples = int(num_samples)

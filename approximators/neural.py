@@ -41,6 +41,7 @@ class NeuralApproximator(Approximator):
         warm_start: bool,
         progress: bool,
         accelerator: str,
+        num_threads: int,
         data_filter: DataFilter | None,
         seed: int,
         dtype: str,
@@ -62,6 +63,9 @@ class NeuralApproximator(Approximator):
         self.batch_size, self.max_epochs, self.patience = int(batch_size), int(max_epochs), int(patience)
         self.val_fraction, self.warm_start = float(val_fraction), bool(warm_start)
         self.progress, self.accelerator = bool(progress), str(accelerator)
+        if int(num_threads) < 0:
+            raise ConfigError(f"{type(self).__name__}: num_threads must be >= 0, got {num_threads}")
+        self.num_threads = int(num_threads)
         self._net: MLPNetwork | None = None
 
     def _common_args(self) -> dict[str, Any]:
@@ -69,7 +73,7 @@ class NeuralApproximator(Approximator):
             "width": self.width, "depth": self.depth, "activation": self.activation, "lr": self.lr,
             "weight_decay": self.weight_decay, "batch_size": self.batch_size, "max_epochs": self.max_epochs,
             "patience": self.patience, "val_fraction": self.val_fraction, "warm_start": self.warm_start,
-            "progress": self.progress, "accelerator": self.accelerator,
+            "progress": self.progress, "accelerator": self.accelerator, "num_threads": self.num_threads,
         }
 
     def _new_network(self, d_in: int, d_out: int) -> MLPNetwork:
@@ -90,7 +94,8 @@ class NeuralApproximator(Approximator):
         data.set_data(xn, un)
         module = MLPRegression(net, lr=self.lr, weight_decay=self.weight_decay)
         info = fit_regression(module, data, max_epochs=self.max_epochs, patience=self.patience, seed=self.seed,
-                              progress=self.progress, accelerator=self.accelerator, dtype=self._dtype)
+                              progress=self.progress, accelerator=self.accelerator, dtype=self._dtype,
+                              num_threads=self.num_threads)
         net = module.network.to(dtype=self._dtype, device=self._device).eval()
         for p in net.parameters():
             p.requires_grad_(False)

@@ -17,6 +17,7 @@ uniform random states in ``[-1, 1]^6``.
 
     .venv/bin/python bench/approximators.py            # everything (~10 min on 2 cores)
     .venv/bin/python bench/approximators.py --quick    # small sizes only
+    .venv/bin/python bench/approximators.py --out bench/out/approximators.json --plot bench/out/approximators.png
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def dense_mll_and_grad(x, y, log_ls, log_os, log_noise) -> float:
     nll = 0.5 * (y.unsqueeze(-1) * alpha).sum() + torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum()
     nll = nll + 0.5 * y.numel() * math.log(2 * math.pi)
     nll.backward()
-    return float(nll)
+    return float(nll.detach())
 
 
 def gp_extras(gp, x, u, res: dict) -> None:
@@ -135,6 +136,10 @@ def run_one(backend: str, n: int) -> dict:
     res["predict_10k_mean_var_s"] = best_of(lambda: approx.posterior(x_test), 2)
     x300 = x_test[:300]
     res["predict_300_mean_ms"] = 1e3 * best_of(lambda: approx.predict_mean(x300), 20)
+    if backend == "mc_dropout":  # dropout-free network instead of the 50-pass MC mean
+        approx.fast_mean = True
+        res["predict_300_fast_mean_ms"] = 1e3 * best_of(lambda: approx.predict_mean(x300), 20)
+        approx.fast_mean = False
     flt = QRFilter(tol=1e-9)
     t = time.perf_counter()
     result = flt.select(x[:-40], x[-40:], kernel=approx)
@@ -187,6 +192,11 @@ def child(args: list[str]) -> dict | list:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="sizes 500 and 1000 only, filters on 2000 points")
+    parser.add_argument("--backends", nargs="+", default=["gp", "mc_dropout", "ensemble"],
+                        choices=["gp", "mc_dropout", "ensemble"], help="backends to run")
+    parser.add_argument("--no-filters", action="store_true", help="skip the QR / pivoted Cholesky comparison")
+    parser.add_argument("--out", type=Path, help="write the raw figures as JSON")
+    parser.add_argument("--plot", type=Path, help="write a PNG of times and filter counts (matplotlib, Agg)")
     parser.add_argument("--one", nargs=2, metavar=("BACKEND", "N"), help=argparse.SUPPRESS)
     parser.add_argument("--filters", type=int, metavar="N", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -202,6 +212,7 @@ def main() -> None:
     sizes = {"gp": [500, 1000, 2000], "mc_dropout": [500, 1000, 2000, 4000], "ensemble": [500, 1000, 2000, 4000]}
     if args.quick:
         sizes = {k: [500, 1000] for k in sizes}
+    sizes = {k: v for k, v in sizes.items() if k in args.backends}
     cases = [(b, n) for b, ns in sizes.items() for n in ns]
     rows = []
     for backend, n in tqdm(cases, desc="approximator cases"):
@@ -213,6 +224,8 @@ def main() -> None:
         print(f"| {r['backend']} | {r['n']} | {r['fit_s']:.2f} | {r['fit_iters']} | {r['predict_10k_mean_var_s']:.3f} "
               f"| {r['predict_300_mean_ms']:.2f} | {r['qr_filter_s']:.2f} | {r['qr_kept_total']} "
               f"| {r['peak_rss_mib']:.0f} | {r['extra_rss_mib']:.0f} |")
+    fast = [f"N={r['n']}: {r['predict_300_fast_mean_ms']:.2f} ms" for r in rows if r["backend"] == "mc_dropout"]
+    print("\nMC dropout with fast_mean=True (dropout-free network), mean for 300 states: " + ", ".join(fast))
     print("\n| GP N | MLL+grad GPyTorch (s) | MLL+grad dense torch.linalg (s) | ratio | warm refit +40 (s) "
           "| warm iters | fast_pred_var median rel. error |")
     print("|---|---|---|---|---|---|---|")
@@ -221,12 +234,47 @@ def main() -> None:
             print(f"| {r['n']} | {r['mll_grad_gpytorch_s']:.3f} | {r['mll_grad_dense_s']:.3f} | {r['mll_ratio']:.2f} "
                   f"| {r['warm_refit_s']:.2f} | {r['warm_refit_iters']} | {r['fast_pred_var_median_rel_err']:.2e} |")
     n_f = 2000 if args.quick else 4000
-    frows = child(["--filters", str(n_f)])
+    frows = [] if args.no_filters else child(["--filters", str(n_f)])
     print(f"\n| filter on {n_f} points, tol | QR (s) | QR kept | QR cond | pivoted Cholesky (s) | PC kept | PC cond |")
     print("|---|---|---|---|---|---|---|")
     for r in frows:
         print(f"| {r['tol']:.0e} | {r['qr_s']:.2f} | {r['qr_kept']} | {r['qr_cond']:.1e} "
               f"| {r['pivoted_cholesky_s']:.2f} | {r['pivoted_cholesky_kept']} | {r['pivoted_cholesky_cond']:.1e} |")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"cases": rows, "filters": frows}, indent=1))
+    if args.plot and frows:
+        plot(rows, frows, args.plot)
+
+
+def plot(rows: list[dict], frows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    for backend in dict.fromkeys(r["backend"] for r in rows):
+        rs = [r for r in rows if r["backend"] == backend]
+        n = [r["n"] for r in rs]
+        for ax, key in zip(axes[:3], ("fit_s", "predict_10k_mean_var_s", "predict_300_mean_ms")):
+            ax.loglog(n, [r[key] for r in rs], "o-", label=backend)
+    for ax, title in zip(axes[:3], ("fit (s)", "mean+variance, 10k states (s)", "mean, 300 states (ms)")):
+        ax.set_xlabel("training points N")
+        ax.set_title(title)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend()
+    tol = [r["tol"] for r in frows]
+    axes[3].semilogx(tol, [r["qr_kept"] for r in frows], "o-", label="QR, column pivoting")
+    axes[3].semilogx(tol, [r["pivoted_cholesky_kept"] for r in frows], "s-", label="pivoted Cholesky")
+    axes[3].set_xlabel("tolerance")
+    axes[3].set_title(f"points kept of {frows[0]['n']}")
+    axes[3].legend()
+    axes[3].grid(True, alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"plot written to {path}")
 
 
 if __name__ == "__main__":

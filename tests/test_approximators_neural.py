@@ -99,9 +99,11 @@ def test_fit_leaves_global_state_alone():
     x, u = make_data(60, seed=6)
     rng = torch.random.get_rng_state()
     dtype, det = torch.get_default_dtype(), torch.are_deterministic_algorithms_enabled()
+    threads = torch.get_num_threads()
     MCDropoutMLP(**SMALL).fit(x, u)
     assert torch.equal(torch.random.get_rng_state(), rng)
     assert torch.get_default_dtype() == dtype and torch.are_deterministic_algorithms_enabled() == det
+    assert torch.get_num_threads() == threads
 
 
 def test_early_stopping_stops_before_max_epochs():
