@@ -15,6 +15,7 @@ solver:
 model:
   class_path: approximators.ExactGP
   init_args:
+    lengthscale_lower: 0.5   # standardised inputs; see RESULTS.md (short lengthscales interpolate bang-bang data uselessly)
     kernel: rbf
 strategies:   # take turns in this order (method.md defaults: mu 0.1, Halton mu 0.3)
   - class_path: torchtraj.strategies.AdjointStrategy

@@ -11,6 +11,8 @@ solver:
     intervals: 50
 model:
   class_path: approximators.ExactGP
+  init_args:
+    lengthscale_lower: 0.5   # standardised inputs; see RESULTS.md
 strategies:
   - class_path: torchtraj.strategies.AdjointStrategy
   - class_path: torchtraj.strategies.SensitivityStrategy

@@ -1,5 +1,7 @@
 import os
 
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is imported (see torchtraj/__init__.py)
+
 import matplotlib
 import numpy as np
 import pytest

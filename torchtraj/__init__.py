@@ -1,7 +1,14 @@
 """torchtraj: learn near-optimal state-feedback policies from optimal trajectories."""
 
-from torchtraj import errors
-from torchtraj.problem import PointToPointProblem
+import os
+
+# Idle OpenMP threads spin by default; on small machines running several processes (a study's
+# workers, the simulator's many small kernels) that slows torch 10-100x.  Set before torch loads;
+# an explicit setting of the user's wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from torchtraj import errors  # noqa: E402
+from torchtraj.problem import PointToPointProblem  # noqa: E402
 
 __version__ = "0.1.0"
 
