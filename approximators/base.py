@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import importlib
 import os
-import tempfile
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from approximators.filters import DataFilter, FilterResult, KeepAll, filter_from
 from approximators.normalization import Standardizer
 from approximators.posterior import Posterior
 from torchtraj.errors import ConfigError, DeviceError, NotFittedError, ShapeError, StoreError
+from torchtraj.io import atomic_torch_save
 from torchtraj.validation import as_tensor, check_finite
 
 FORMAT = "torchtraj-approximator"
@@ -357,17 +357,7 @@ class Approximator(ABC):
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write :meth:`state_dict` to ``path`` atomically (``torch.save``); returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-        os.close(fd)
-        try:
-            torch.save(self.state_dict(), tmp)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        return atomic_torch_save(self.state_dict(), path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Approximator:

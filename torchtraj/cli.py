@@ -26,8 +26,9 @@ from lightning.pytorch.cli import LightningCLI
 
 from approximators import Approximator, DataFilter
 from torchtraj.errors import ConfigError
+from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.loop import LearningLoop
-from torchtraj.learning.rundir import RunDirectory, atomic_write_bytes
+from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
 from torchtraj.problem import PointToPointProblem
 from torchtraj.strategies import Strategy

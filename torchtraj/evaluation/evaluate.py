@@ -23,7 +23,6 @@ import importlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError, StoreError
 from torchtraj.evaluation import metrics as M
+from torchtraj.io import atomic_write_text
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi, simulate
 from torchtraj.systems import ControlSystem, make_system
@@ -266,13 +266,6 @@ def evaluate_cases(
     return pd.DataFrame(rows), rollouts
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def evaluate(
     policy: str | Policy,
     testset: Path | str,
@@ -336,7 +329,7 @@ def evaluate(
     label = label or out.name
 
     def save(table: pd.DataFrame) -> None:
-        _atomic_text(table_path, table.to_csv(index=False))
+        atomic_write_text(table_path, table.to_csv(index=False))
 
     table, rollouts = evaluate_cases(
         closed_loop, cases, model, problem, handover=handover, horizon_factor=horizon_factor,
@@ -354,7 +347,7 @@ def evaluate(
         "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,
         "nmse_points": nmse_points, "label": label, "n_cases": len(cases),
     }
-    _atomic_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
     plots.plot_fig2({label: table}, out / "fig2_evaluation.png")
     plots.plot_fig3({label: table}, out / "fig3_evaluation.png")
     if rollouts:

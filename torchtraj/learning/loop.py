@@ -229,9 +229,8 @@ class LearningLoop:
         attempt = state["attempt"] - 1
         if getattr(self.approximator, "is_fitted", False):
             approx_state = self.approximator.state_dict()
-            path = self.dir.approximator_at(attempt)
-            self.dir.save_torch(approx_state, path)
-            self.dir.save_torch(approx_state, self.dir.latest_approximator)
+            self.approximator.save(self.dir.approximator_at(attempt))
+            self.approximator.save(self.dir.latest_approximator)
             state["approximator_state"] = approx_state  # the checkpoint alone suffices to resume
         state["strategy"] = self.strategy.state_dict()
         state["rng"] = _rng_state()

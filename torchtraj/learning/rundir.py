@@ -14,29 +14,12 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
 from torchtraj.errors import StoreError
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file and a rename (never half a file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+from torchtraj.io import atomic_torch_save, atomic_write_bytes
 
 
 class RunDirectory:
@@ -69,9 +52,7 @@ class RunDirectory:
         return self.root / "log.csv"
 
     def save_torch(self, obj, path: Path) -> None:
-        buffer = io.BytesIO()
-        torch.save(obj, buffer)
-        atomic_write_bytes(path, buffer.getvalue())
+        atomic_torch_save(obj, path)
 
     def load_checkpoint(self) -> dict | None:
         if not self.checkpoint.exists():

@@ -14,10 +14,8 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import platform
 import re
-import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -25,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from torchtraj.errors import ConfigError, StoreError
+from torchtraj.io import atomic_write_bytes
 from torchtraj.ocp.trajectory import Trajectory
 
 FORMAT = "torchtraj-trajectory-store/1"
@@ -44,20 +43,6 @@ def library_versions() -> dict:
 
     return {"torchtraj": torchtraj.__version__, "casadi": casadi.__version__, "numpy": np.__version__,
             "torch": torch.__version__, "python": platform.python_version()}
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def encode(traj: Trajectory) -> bytes:
@@ -121,7 +106,7 @@ class TrajectoryStore:
         return manifest
 
     def _write_manifest(self) -> None:
-        _atomic_write(self.manifest_path, json.dumps(self._manifest, indent=1, allow_nan=True).encode())
+        atomic_write_bytes(self.manifest_path, json.dumps(self._manifest, indent=1, allow_nan=True).encode())
 
     def _check_provenance(self, provenance: dict | None) -> None:
         if not provenance:
@@ -151,7 +136,7 @@ class TrajectoryStore:
         """Store ``traj`` under ``key`` (atomically, replacing an older one); returns the file."""
         path = self.path(key)
         data = encode(traj)
-        _atomic_write(path, data)
+        atomic_write_bytes(path, data)
         self._manifest["entries"][key] = {
             "file": path.name, "sha256": hashlib.sha256(data).hexdigest(), "success": bool(traj.success),
             "status": traj.status, "cost": traj.cost, "final_time": traj.final_time, "meta": dict(meta or {}),

@@ -18,7 +18,7 @@ import pandas as pd
 
 from torchtraj.errors import StoreError
 from torchtraj.evaluation.plots import plot_fig2, plot_fig3
-from torchtraj.learning.rundir import atomic_write_bytes
+from torchtraj.io import atomic_write_bytes
 
 #: per-run quantities of the comparison table: (column, how to reduce a run's table)
 RUN_METRICS = {

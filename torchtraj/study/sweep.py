@@ -21,7 +21,7 @@ from itertools import product
 from pathlib import Path
 
 from torchtraj.errors import ConfigError
-from torchtraj.learning.rundir import atomic_write_bytes
+from torchtraj.io import atomic_write_bytes
 from torchtraj.parallel import ExecutorSpec
 
 log = logging.getLogger("torchtraj.study")
