@@ -253,3 +253,16 @@ def test_fixed_starts_and_goal_ball():
     for c in got[:3]:
         np.testing.assert_allclose(np.linalg.norm(c.x - goal), 0.05)
     assert len({tuple(c.x) for c in got[:3]}) == 3
+
+
+def test_adjoint_on_components_finds_peaks_the_norm_hides():
+    t = np.linspace(0.0, 1.0, 41)
+    # lambda_1 rises where lambda_2 falls: the norm is constant, each component has an interior peak
+    a = np.exp(-((t - 0.3) ** 2) / 0.01)
+    lam = np.stack([np.sqrt(1 + a), np.sqrt(2 - a), np.zeros_like(t), np.zeros_like(t)], 1)
+    assert AdjointStrategy().observe(line_trajectory(t, lam), ctx()) == 0
+    strategy = AdjointStrategy(signal="components")
+    assert strategy.peak_indices(lam) == [12]  # t = 0.3 (lambda_2's minimum is not a peak)
+    assert strategy.observe(line_trajectory(t, lam), ctx()) == 2
+    with pytest.raises(ConfigError, match="signal"):
+        AdjointStrategy(signal="max")
