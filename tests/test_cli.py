@@ -18,7 +18,7 @@ def subcommand_for(path: Path) -> list[str]:
     folder = path.parent.name
     if folder == "study":
         return ["report" if path.stem.endswith("_report") else "study", "--config", str(path)]
-    if folder == "scenarios":
+    if "scenarios" in path.parts:
         return ["fit", "--config", str(BASE), "--config", str(path)]
     if folder in ("testsets", "evaluate"):
         return [{"testsets": "testset", "evaluate": "evaluate"}[folder], "--config", str(path)]

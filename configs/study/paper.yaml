@@ -15,9 +15,15 @@ scenarios:
   noSim: configs/scenarios/noSim.yaml
   noHalt: configs/scenarios/noHalt.yaml
   previous: configs/scenarios/previous.yaml
+  full_c: configs/scenarios/adjoint_components/full.yaml        # adjoint on co-state components
+  noSens_c: configs/scenarios/adjoint_components/noSens.yaml
+  noSim_c: configs/scenarios/adjoint_components/noSim.yaml
+  noHalt_c: configs/scenarios/adjoint_components/noHalt.yaml
 grid:
   # Sec. III-A: the five scenarios on the distance-group set
   - {scenarios: [full, noAdj, noSens, noSim, noHalt], approximators: [gp], seeds: [0], evaluations: [distance_groups]}
+  # the same with the adjoint strategy on co-state components (the norm has no interior peak here)
+  - {scenarios: [full_c, noSens_c, noSim_c, noHalt_c], approximators: [gp], seeds: [0], evaluations: [distance_groups]}
   # Sec. III-B / III-C: previous work, full, and full with the LQR-PI hand-over on the previous-work set
   - {scenarios: [previous], approximators: [gp], seeds: [0], evaluations: [previous_work]}
   - {scenarios: [full], approximators: [gp], seeds: [0],
