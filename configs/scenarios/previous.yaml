@@ -6,7 +6,7 @@ strategies:
   - class_path: torchtraj.strategies.GoalBallStrategy
     init_args: {count: 9, radius: 0.05}
   - class_path: torchtraj.strategies.AdjointStrategy
-    init_args: {mu: 0.1}
+    init_args: {mu: 0.1, signal: components}   # the norm rule finds no peak on the Manutec r3
 data_filter:
   class_path: approximators.DistanceFilter
   init_args: {min_distance: 0.05}
