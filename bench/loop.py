@@ -14,9 +14,13 @@ from __future__ import annotations
 import argparse
 import csv
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+# run as `python bench/loop.py`: the project root must shadow bench/approximators.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 STAGES = {"solving": "solve_time", "fitting": "fit_time", "strategies": "strategy_time",
           "bookkeeping": "bookkeeping_time"}
