@@ -86,7 +86,9 @@ def run_cell(task: CellTask) -> dict:
     args = ["fit"]
     for config in task.configs:
         args += ["--config", config]
-    args += ["--seed_everything", str(task.cell.seed), "--trainer.run_dir", str(run_dir),
+    # the seed reaches the global RNGs and the approximator's own (MLP initialisation, dropout masks)
+    args += ["--seed_everything", str(task.cell.seed), "--model.init_args.seed", str(task.cell.seed),
+             "--trainer.run_dir", str(run_dir),
              "--trainer.progress", "false", "--trainer.logger", "none", *task.fit_overrides]
     done = [name for name in task.evaluations if (cell_dir / name / "summary.json").exists()]
     previous = cell_dir / "cell.json"
