@@ -33,8 +33,8 @@ def _vector(value, n: int, name: str) -> np.ndarray:
     return array
 
 
-def _matrix(value, n: int, name: str) -> np.ndarray:
-    """A weight given as a scalar, a diagonal ``(n,)`` or a full ``(n, n)`` matrix."""
+def weight_matrix(value, n: int, name: str) -> np.ndarray:
+    """A weight given as a scalar, a diagonal ``(n,)`` or a full ``(n, n)`` matrix, as ``(n, n)``."""
     array = np.asarray(value, dtype=np.float64)
     if array.ndim == 0:
         array = array * np.eye(n)
@@ -42,6 +42,8 @@ def _matrix(value, n: int, name: str) -> np.ndarray:
         array = np.diag(array)
     if array.shape != (n, n):
         raise ShapeError(f"{name}: expected a scalar, ({n},) or ({n}, {n}), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ConfigError(f"{name}: weights must be finite")
     return array
 
 
@@ -74,9 +76,9 @@ class PointToPointProblem:
         set_("x_start", _vector(self.x_start, n_x, "x_start"))
         set_("x_goal", _vector(self.x_goal, n_x, "x_goal"))
         set_("u_goal", np.zeros(n_u) if self.u_goal is None else _vector(self.u_goal, n_u, "u_goal"))
-        set_("Q", _matrix(self.Q, n_x, "Q"))
-        set_("R", _matrix(self.R, n_u, "R"))
-        set_("Q_f", _matrix(self.Q_f, n_x, "Q_f"))
+        set_("Q", weight_matrix(self.Q, n_x, "Q"))
+        set_("R", weight_matrix(self.R, n_u, "R"))
+        set_("Q_f", weight_matrix(self.Q_f, n_x, "Q_f"))
         x_ref = np.nan_to_num(self.x_goal) if self.x_ref is None else self.x_ref
         set_("x_ref", _vector(x_ref, n_x, "x_ref"))
         set_("u_ref", np.zeros(n_u) if self.u_ref is None else _vector(self.u_ref, n_u, "u_ref"))

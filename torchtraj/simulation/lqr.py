@@ -18,6 +18,7 @@ import numpy as np
 import scipy.linalg
 
 from torchtraj.errors import ConfigError, ShapeError
+from torchtraj.problem import weight_matrix
 from torchtraj.simulation.policies import LQRPIController
 
 __all__ = ["PAPER_Q_I", "PAPER_Q_U", "PAPER_Q_X", "LQRDesign", "design_lqr_pi"]
@@ -60,19 +61,6 @@ class LQRDesign:
         return float(np.max(np.abs(res)))
 
 
-def _weight(value, n: int, name: str) -> np.ndarray:
-    w = np.asarray(value, dtype=np.float64)
-    if w.ndim == 0:
-        w = w * np.eye(n)
-    elif w.ndim == 1:
-        w = np.diag(w)
-    if w.shape != (n, n):
-        raise ShapeError(f"{name}: expected a scalar, ({n},) or ({n}, {n}) weight, got shape {w.shape}")
-    if not np.all(np.isfinite(w)):
-        raise ConfigError(f"{name}: weights must be finite")
-    return w
-
-
 def design_lqr_pi(
     system,
     x_goal: Sequence[float] | np.ndarray | None = None,
@@ -104,7 +92,7 @@ def design_lqr_pi(
     if not joints or min(joints) < 0 or max(joints) >= n_x or len(set(joints)) != len(joints):
         raise ConfigError(f"joint_indices {joints} must be distinct indices into the {n_x} states")
     n_i = len(joints)
-    Qx, R, Qi = _weight(Q_x, n_x, "Q_x"), _weight(Q_u, n_u, "Q_u"), _weight(Q_i, n_i, "Q_i")
+    Qx, R, Qi = weight_matrix(Q_x, n_x, "Q_x"), weight_matrix(Q_u, n_u, "Q_u"), weight_matrix(Q_i, n_i, "Q_i")
 
     A, B = system.linearize(x_goal, u_goal)
     S = np.zeros((n_i, n_x))
