@@ -18,16 +18,21 @@ rollouts move like a stabilising controller.  Starts: the paper's distance group
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.integrate import solve_ivp
 
-from approximators import ExactGP
-from torchtraj.simulation import LearnedPolicy, simulate
-from torchtraj.systems import ManutecR3, ops
-from torchtraj.systems.manutec_r3 import GEAR
+# run as `python bench/simulate.py`: the project root must shadow bench/approximators.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from approximators import ExactGP  # noqa: E402
+from torchtraj.simulation import LearnedPolicy, simulate  # noqa: E402
+from torchtraj.systems import ManutecR3, ops  # noqa: E402
+from torchtraj.systems.manutec_r3 import GEAR  # noqa: E402
 
 
 def pd_law(system: ManutecR3, x: torch.Tensor, kp: float = 300.0, kd: float = 300.0) -> torch.Tensor:
