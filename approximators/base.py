@@ -9,7 +9,6 @@ bookkeeping and (de)serialisation.
 
 from __future__ import annotations
 
-import importlib
 import os
 import time
 from abc import ABC, abstractmethod
@@ -24,7 +23,7 @@ from approximators.normalization import Standardizer
 from approximators.posterior import Posterior
 from torchtraj.errors import ConfigError, DeviceError, NotFittedError, ShapeError, StoreError
 from torchtraj.io import atomic_torch_save
-from torchtraj.validation import as_tensor, check_finite
+from torchtraj.validation import as_tensor, check_finite, import_subclass
 
 FORMAT = "torchtraj-approximator"
 FORMAT_VERSION = 1
@@ -348,7 +347,7 @@ class Approximator(ABC):
     def from_state_dict(cls, state: dict[str, Any]) -> Approximator:
         """Build the approximator a :meth:`state_dict` describes (its own class, found by import path)."""
         _check_state(state)
-        klass = _import_class(state["class_path"])
+        klass = import_subclass(state["class_path"], Approximator, StoreError)
         if not issubclass(klass, cls):
             raise StoreError(f"stored approximator is a {state['class_path']}, not a {cls.__name__}")
         obj = klass(**_decode_config(state["config"]))
@@ -397,17 +396,6 @@ def _decode_config(config: dict[str, Any]) -> dict[str, Any]:
     if config.get("data_filter") is not None:
         config["data_filter"] = filter_from_config(config["data_filter"])
     return config
-
-
-def _import_class(class_path: str) -> type:
-    module_name, _, name = class_path.rpartition(".")
-    try:
-        klass = getattr(importlib.import_module(module_name), name)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise StoreError(f"cannot import approximator class {class_path!r}") from exc
-    if not (isinstance(klass, type) and issubclass(klass, Approximator)):
-        raise StoreError(f"{class_path!r} is not an Approximator")
-    return klass
 
 
 def timed() -> float:

@@ -17,7 +17,6 @@ most degenerate output needs).
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ import scipy.linalg
 import torch
 
 from torchtraj.errors import ConfigError, ShapeError
-from torchtraj.validation import as_tensor, check_finite
+from torchtraj.validation import as_tensor, check_finite, import_subclass
 
 
 @dataclass(frozen=True)
@@ -279,11 +278,5 @@ def filter_from_config(config: dict[str, Any]) -> DataFilter:
     """Inverse of :meth:`DataFilter.to_config`."""
     if not isinstance(config, dict) or "class_path" not in config:
         raise ConfigError(f"filter config needs a class_path, got {config!r}")
-    module_name, _, name = str(config["class_path"]).rpartition(".")
-    try:
-        klass = getattr(importlib.import_module(module_name), name)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise ConfigError(f"cannot import filter class {config['class_path']!r}") from exc
-    if not (isinstance(klass, type) and issubclass(klass, DataFilter)):
-        raise ConfigError(f"{config['class_path']!r} is not a DataFilter")
+    klass = import_subclass(config["class_path"], DataFilter, ConfigError)
     return klass(**dict(config.get("init_args") or {}))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -103,3 +104,15 @@ def check_state_control(
         check_finite(x, "x")
         check_finite(u, "u")
     return x, u
+
+
+def import_subclass(class_path: str, base: type, error: type[Exception]) -> type:
+    """The class at dotted ``class_path``, which must subclass ``base``; raises ``error`` naming it."""
+    module_name, _, name = str(class_path).rpartition(".")
+    try:
+        klass = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise error(f"cannot import {base.__name__} class {class_path!r}") from exc
+    if not (isinstance(klass, type) and issubclass(klass, base)):
+        raise error(f"{class_path!r} is not a {base.__name__}")
+    return klass

@@ -58,14 +58,27 @@ class HaltonStrategy(Strategy):
 
 
 @dataclass
-class UniformBallStrategy(Strategy):
+class CountingStrategy(Strategy):
+    """A strategy whose state is the number of starts it has proposed (``draws``), so that a
+    resumed run continues its sequence."""
+
+    draws: int = field(default=0, init=False, repr=False)
+
+    def state_dict(self) -> dict:
+        return {"draws": self.draws}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.draws = int(state.get("draws", 0))
+
+
+@dataclass
+class UniformBallStrategy(CountingStrategy):
     """Baseline: start states drawn uniformly from the ball of ``radius`` around ``x_0``."""
 
     radius: float = 0.3
     seed: int = 0
     nu_max: float = 0.7
     name: str = "uniform_ball"
-    draws: int = field(default=0, init=False)
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
         rng = np.random.default_rng([self.seed, self.draws])  # reproducible per draw, resumable
@@ -75,15 +88,9 @@ class UniformBallStrategy(Strategy):
         radius = self.radius * rng.uniform() ** (1.0 / n)
         return _corrected(np.asarray(ctx.x0) + radius * direction, ctx, self.name, self.nu_max)
 
-    def state_dict(self) -> dict:
-        return {"draws": self.draws}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.draws = int(state.get("draws", 0))
-
 
 @dataclass
-class LatinHypercubeStrategy(Strategy):
+class LatinHypercubeStrategy(CountingStrategy):
     """Baseline (related work [7]): a Latin hypercube of ``samples`` points in the cube
     ``x_0 +/- half_width``, taken in turn; a new hypercube is drawn when one is used up."""
 
@@ -92,7 +99,6 @@ class LatinHypercubeStrategy(Strategy):
     seed: int = 0
     nu_max: float = 0.7
     name: str = "latin_hypercube"
-    draws: int = field(default=0, init=False)
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
         block, within = divmod(self.draws, self.samples)
@@ -101,44 +107,31 @@ class LatinHypercubeStrategy(Strategy):
         x = np.asarray(ctx.x0) + self.half_width * (2.0 * points[within] - 1.0)
         return _corrected(x, ctx, self.name, self.nu_max)
 
-    def state_dict(self) -> dict:
-        return {"draws": self.draws}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.draws = int(state.get("draws", 0))
-
 
 @dataclass
-class FixedStarts(Strategy):
+class FixedStarts(CountingStrategy):
     """Start states given in the config, proposed once each in order (e.g. the previous work's
     extra trajectories near the goal, or a hand-picked curriculum)."""
 
     starts: list[list[float]] = field(default_factory=list)
     nu_max: float = 0.7
     name: str = "fixed"
-    used: int = field(default=0, init=False)
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
-        if self.used >= len(self.starts):
+        if self.draws >= len(self.starts):
             return None
-        x = np.asarray(self.starts[self.used], dtype=np.float64)
-        self.used += 1
+        x = np.asarray(self.starts[self.draws], dtype=np.float64)
+        self.draws += 1
         if x.shape != np.shape(ctx.x0):
-            raise ShapeError(f"{self.name}: start {self.used - 1} has shape {x.shape}, expected {np.shape(ctx.x0)}")
+            raise ShapeError(f"{self.name}: start {self.draws - 1} has shape {x.shape}, expected {np.shape(ctx.x0)}")
         return _corrected(x, ctx, self.name, self.nu_max)
 
     def __len__(self) -> int:
-        return len(self.starts) - self.used
-
-    def state_dict(self) -> dict:
-        return {"used": self.used}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.used = int(state.get("used", 0))
+        return len(self.starts) - self.draws
 
 
 @dataclass
-class GoalBallStrategy(Strategy):
+class GoalBallStrategy(CountingStrategy):
     """Reference [1]'s short trajectories near the goal: ``count`` starts at distance ``radius``
     from the context's ``x_goal`` along Halton directions."""
 
@@ -146,24 +139,17 @@ class GoalBallStrategy(Strategy):
     radius: float = 0.05
     nu_max: float = 0.7
     name: str = "goal_ball"
-    used: int = field(default=0, init=False)
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
-        if self.used >= self.count:
+        if self.draws >= self.count:
             return None
         if ctx.x_goal is None:
             raise ConfigError(f"{self.name}: the strategy context holds no x_goal")
         goal = np.nan_to_num(np.asarray(ctx.x_goal, dtype=np.float64))
-        direction = unit(halton_direction(self.used + 1, goal.size))
-        self.used += 1
+        direction = unit(halton_direction(self.draws + 1, goal.size))
+        self.draws += 1
         fixed = make_feasible(goal + self.radius * direction, goal, ctx.state_box, self.nu_max)
         return Candidate(fixed.x, goal, self.name, fixed.how)
 
     def __len__(self) -> int:
-        return self.count - self.used
-
-    def state_dict(self) -> dict:
-        return {"used": self.used}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.used = int(state.get("used", 0))
+        return self.count - self.draws
