@@ -22,11 +22,22 @@ from approximators.filters import DataFilter, FilterResult, KeepAll, filter_from
 from approximators.normalization import Standardizer
 from approximators.posterior import Posterior
 from torchtraj.errors import ConfigError, DeviceError, NotFittedError, ShapeError, StoreError
-from torchtraj.io import atomic_torch_save
+from torchtraj.io import atomic_torch_save, load_torch, verify_digest, with_digest
 from torchtraj.validation import as_tensor, check_finite, import_subclass
 
 FORMAT = "torchtraj-approximator"
-FORMAT_VERSION = 1
+#: version 2 files carry a content checksum; version 1 (torchtraj 0.1.0) files are still read
+FORMAT_VERSION = 2
+_READABLE_VERSIONS = (1, 2)
+
+#: classes a stored ``class_path`` may name without the caller trusting more (installed backends
+#: and filters); nothing else is imported from a file unless trusted, see :func:`trusted_class_paths`
+BUILTIN_APPROXIMATORS = ("approximators.gp.ExactGP", "approximators.mc_dropout.MCDropoutMLP",
+                         "approximators.ensemble.DeepEnsemble")
+BUILTIN_FILTERS = ("approximators.filters.KeepAll", "approximators.filters.DistanceFilter",
+                   "approximators.filters.QRFilter", "approximators.filters.PivotedCholeskyFilter")
+#: environment variable: comma-separated dotted class paths the user trusts in stored files
+TRUST_ENV = "TORCHTRAJ_TRUSTED_CLASSES"
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
@@ -58,6 +69,17 @@ class UpdateReport:
 
     def summary(self) -> str:
         return f"{self.filter.summary()}; refit in {self.fit.wall_time:.2f} s on {self.fit.n_points} points"
+
+
+def _dotted(item) -> str:
+    return f"{item.__module__}.{item.__qualname__}" if isinstance(item, type) else str(item)
+
+
+def trusted_class_paths(builtin: tuple[str, ...], trusted=()) -> frozenset[str]:
+    """Dotted class paths a stored ``class_path`` may name: ``builtin``, the ``trusted`` classes
+    (class objects or dotted paths) and those listed in ``$TORCHTRAJ_TRUSTED_CLASSES``."""
+    env = [p.strip() for p in os.environ.get(TRUST_ENV, "").split(",") if p.strip()]
+    return frozenset(builtin) | {_dotted(t) for t in trusted or ()} | frozenset(env)
 
 
 def parse_dtype(name: str) -> torch.dtype:
@@ -322,14 +344,17 @@ class Approximator(ABC):
             state["model"] = self._model_state()
         return state
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore from :meth:`state_dict`, configuration included (the current one is replaced)."""
+    def load_state_dict(self, state: dict[str, Any], trusted_classes=()) -> None:
+        """Restore from :meth:`state_dict`, configuration included (the current one is replaced).
+
+        A data filter in the stored configuration must be a built-in one or in ``trusted_classes``
+        (see :meth:`from_state_dict`)."""
         _check_state(state)
         cls = type(self)
         if state["class_path"] != f"{cls.__module__}.{cls.__qualname__}":
             raise StoreError(f"state is for {state['class_path']}, not {cls.__module__}.{cls.__qualname__}")
         device = self._device
-        type(self).__init__(self, **_decode_config(state["config"]))
+        type(self).__init__(self, **_decode_config(state["config"], trusted_classes))
         self._n_inputs, self._n_outputs = state["n_inputs"], state["n_outputs"]
         self._n_fits = int(state.get("n_fits", 0))
         if state["fitted"]:
@@ -344,36 +369,52 @@ class Approximator(ABC):
             self.to(device)
 
     @classmethod
-    def from_state_dict(cls, state: dict[str, Any]) -> Approximator:
-        """Build the approximator a :meth:`state_dict` describes (its own class, found by import path)."""
+    def from_state_dict(cls, state: dict[str, Any], trusted_classes=()) -> Approximator:
+        """Build the approximator a :meth:`state_dict` describes (its own class, found by import path).
+
+        The stored ``class_path`` (and a stored filter's) is checked *before* anything is
+        imported: it must be an installed backend (:data:`BUILTIN_APPROXIMATORS`, filters
+        :data:`BUILTIN_FILTERS`), ``cls`` itself when called on a concrete class, a class in
+        ``trusted_classes`` (classes or dotted paths) or listed in ``$TORCHTRAJ_TRUSTED_CLASSES``;
+        anything else raises :class:`StoreError`."""
         _check_state(state)
-        klass = import_subclass(state["class_path"], Approximator, StoreError)
+        own = () if cls is Approximator else (cls,)
+        allowed = trusted_class_paths(BUILTIN_APPROXIMATORS, (*own, *(trusted_classes or ())))
+        klass = import_subclass(state["class_path"], Approximator, StoreError, allowed=allowed,
+                                hint=f"; if you trust this file, pass trusted_classes=[...] or list the class in "
+                                     f"${TRUST_ENV}")
         if not issubclass(klass, cls):
             raise StoreError(f"stored approximator is a {state['class_path']}, not a {cls.__name__}")
-        obj = klass(**_decode_config(state["config"]))
-        obj.load_state_dict(state)
+        obj = klass(**_decode_config(state["config"], trusted_classes))
+        obj.load_state_dict(state, trusted_classes)
         return obj
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write :meth:`state_dict` to ``path`` atomically (``torch.save``); returns the path."""
-        return atomic_torch_save(self.state_dict(), path)
+        """Write :meth:`state_dict` with its content checksum to ``path`` atomically; returns the path.
+
+        The file holds tensors and plain data only (it loads with ``weights_only=True``)."""
+        return atomic_torch_save(with_digest(self.state_dict()), path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Approximator:
-        """Read an approximator written by :meth:`save` (any backend when called on ``Approximator``)."""
+    def load(cls, path: str | os.PathLike, trusted_classes=()) -> Approximator:
+        """Read an approximator written by :meth:`save` (any built-in backend when called on ``Approximator``).
+
+        The file is read with ``weights_only=True`` (no code runs), its checksum verified, and
+        its class checked against the allowed ones before import (see :meth:`from_state_dict`).
+        Any problem is a :class:`StoreError` naming the file."""
         path = Path(path)
-        if not path.is_file():
-            raise StoreError(f"{path}: no such approximator file")
+        hint = "; refit or restore the file from a backup"
+        state = load_torch(path, hint)
+        if not isinstance(state, dict) or state.get("format") != FORMAT:
+            raise StoreError(f"{path}: not a torchtraj approximator file")
+        if state.get("version") != 1:  # version 1 files (torchtraj 0.1.0) have no checksum
+            state = verify_digest(state, str(path), hint)
         try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # truncated / not a torch file
-            raise StoreError(f"{path}: not a readable approximator file ({exc})") from exc
-        if not isinstance(state, dict):
-            raise StoreError(f"{path}: not an approximator file")
-        try:
-            return cls.from_state_dict(state)
+            return cls.from_state_dict(state, trusted_classes)
         except StoreError as exc:
             raise StoreError(f"{path}: {exc}") from exc
+        except (TypeError, ValueError, KeyError, RuntimeError, AttributeError) as exc:
+            raise StoreError(f"{path}: inconsistent approximator state ({type(exc).__name__}: {exc}){hint}") from exc
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self._init_args().items())
@@ -384,17 +425,23 @@ class Approximator(ABC):
 def _check_state(state: Any) -> None:
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise StoreError("not a torchtraj approximator state")
-    if state.get("version") != FORMAT_VERSION:
+    if state.get("version") not in _READABLE_VERSIONS:
         raise StoreError(f"unsupported approximator state version {state.get('version')}")
     for key in ("class_path", "config", "fitted"):
         if key not in state:
             raise StoreError(f"approximator state lacks {key!r}")
 
 
-def _decode_config(config: dict[str, Any]) -> dict[str, Any]:
+def _decode_config(config: dict[str, Any], trusted_classes=()) -> dict[str, Any]:
+    if not isinstance(config, dict):
+        raise StoreError(f"approximator config must be a dict, got {type(config).__name__}")
     config = dict(config)
     if config.get("data_filter") is not None:
-        config["data_filter"] = filter_from_config(config["data_filter"])
+        allowed = trusted_class_paths(BUILTIN_FILTERS, trusted_classes)
+        try:
+            config["data_filter"] = filter_from_config(config["data_filter"], allowed=allowed)
+        except ConfigError as exc:
+            raise StoreError(f"stored data filter: {exc}") from exc
     return config
 
 

@@ -274,9 +274,10 @@ def make_filter(name: str, **kwargs: Any) -> DataFilter:
     return FILTERS[name](**kwargs)
 
 
-def filter_from_config(config: dict[str, Any]) -> DataFilter:
-    """Inverse of :meth:`DataFilter.to_config`."""
+def filter_from_config(config: dict[str, Any], allowed=None) -> DataFilter:
+    """Inverse of :meth:`DataFilter.to_config`; with ``allowed`` (dotted class paths) any other
+    ``class_path`` is refused before it is imported."""
     if not isinstance(config, dict) or "class_path" not in config:
         raise ConfigError(f"filter config needs a class_path, got {config!r}")
-    klass = import_subclass(config["class_path"], DataFilter, ConfigError)
+    klass = import_subclass(config["class_path"], DataFilter, ConfigError, allowed=allowed)
     return klass(**dict(config.get("init_args") or {}))

@@ -69,12 +69,12 @@ def test_truncated_and_corrupted_files_name_the_file(tmp_path, trajs):
     path.write_bytes(data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
     with pytest.raises(StoreError, match=r"a\.npz.*checksum"):
         store.read("a")
-    # without the manifest's checksum, the npz's own integrity checks still catch it
+    # without a manifest entry, the npz's own integrity checks still catch it (when the store opens)
     fresh = tmp_path / "fresh"
-    fresh.mkdir()
+    TrajectoryStore(fresh)
     (fresh / "a.npz").write_bytes(data[: len(data) // 2])
     with pytest.raises(StoreError, match=r"a\.npz.*truncated or corrupted"):
-        TrajectoryStore(fresh).read("a")
+        TrajectoryStore(fresh)
     with pytest.raises(StoreError, match="missing"):
         store.read("missing")
 

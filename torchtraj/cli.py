@@ -26,7 +26,6 @@ from lightning.pytorch.cli import LightningCLI
 
 from approximators import Approximator, DataFilter
 from torchtraj.errors import ConfigError
-from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.loop import LearningLoop
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
@@ -86,7 +85,9 @@ class Workbench:
                             solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                             points_per_trajectory=points_per_trajectory, max_failures=max_failures,
                             simulation=simulation, progress=self.progress, logger=self.logger)
-        write_run_info(self.run_dir, system, resolved, loop.fingerprint)
+        # run.json and config.yaml are written by the loop once the run directory is checked and locked
+        loop.run_info = run_info(system, resolved, loop.fingerprint)
+        loop.run_files = {"config.yaml": self.config_text.encode()} if getattr(self, "config_text", None) else {}
         result = loop.run()
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
               f"({result.stopped_because}); run directory: {result.run_dir}")
@@ -144,11 +145,15 @@ class Workbench:
         return path
 
 
-def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> None:
-    """``run.json``: the system and problem a run learned for (what :func:`load_policy` needs)."""
-    info = {"system": system_name(system), "system_config": system.config(), "problem": problem.to_dict(),
+def run_info(system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> dict:
+    """What ``run.json`` holds: the system and problem a run learned for (what :func:`load_policy` needs)."""
+    return {"system": system_name(system), "system_config": system.config(), "problem": problem.to_dict(),
             "fingerprint": fingerprint}
-    atomic_write_bytes(RunDirectory(run_dir).root / "run.json", json.dumps(info, indent=1).encode())
+
+
+def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> None:
+    """Write ``run.json`` (with its checksum)."""
+    RunDirectory(run_dir).write_info_checked(run_info(system, problem, fingerprint))
 
 
 class TorchTrajCLI(LightningCLI):
@@ -179,11 +184,9 @@ class TorchTrajCLI(LightningCLI):
             super()._run_subcommand(subcommand)
 
     def before_fit(self) -> None:
-        run_dir = Path(self._get(self.config, "trainer")["run_dir"])
-        run_dir.mkdir(parents=True, exist_ok=True)
-        # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run
-        text = self._parser("fit").dump(self.config["fit"], skip_none=False)
-        atomic_write_bytes(RunDirectory(run_dir).config, text.encode())
+        # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run; the loop
+        # writes it into the run directory only after checking the settings and the directory
+        self.trainer.config_text = self._parser("fit").dump(self.config["fit"], skip_none=False)
 
 
 def main(args=None) -> None:

@@ -46,3 +46,17 @@ class StoreError(TorchTrajError, OSError):
 
 class NotFittedError(TorchTrajError, RuntimeError):
     """A model was used for prediction before it was fitted."""
+
+
+class LockedError(TorchTrajError, RuntimeError):
+    """A run directory or store is in use by another process (names the holder)."""
+
+
+class NoSuccessError(TorchTrajError, RuntimeError):
+    """A learning run ended without a single successful trajectory (what it computed is saved).
+
+    ``result`` is the run's :class:`~torchtraj.learning.loop.LoopResult`."""
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result

@@ -7,13 +7,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
 
 from approximators import Approximator
-from torchtraj.errors import StoreError
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi
@@ -51,10 +49,7 @@ class TrainedPolicy:
 def load_policy(run_dir: str | Path, attempt: int | None = None) -> TrainedPolicy:
     """The policy a run learned: after its last iteration, or after ``attempt`` (0-based)."""
     run = RunDirectory(run_dir)
-    info_path = run.root / "run.json"
-    if not info_path.is_file():
-        raise StoreError(f"{info_path}: not a torchtraj run directory (no run.json)")
-    info = json.loads(info_path.read_text())
+    info = run.read_info_checked()
     system = make_system(info["system"], **info["system_config"])
     problem = PointToPointProblem.from_dict(info["problem"])
     path = run.latest_approximator if attempt is None else run.approximator_at(attempt)

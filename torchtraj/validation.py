@@ -106,8 +106,13 @@ def check_state_control(
     return x, u
 
 
-def import_subclass(class_path: str, base: type, error: type[Exception]) -> type:
-    """The class at dotted ``class_path``, which must subclass ``base``; raises ``error`` naming it."""
+def import_subclass(class_path: str, base: type, error: type[Exception], allowed=None, hint: str = "") -> type:
+    """The class at dotted ``class_path``, which must subclass ``base``; raises ``error`` naming it.
+
+    With ``allowed`` (a collection of dotted paths), any other ``class_path`` is refused
+    *before* anything is imported (importing a module runs its code)."""
+    if allowed is not None and class_path not in allowed:
+        raise error(f"{base.__name__} class {class_path!r} is not allowed here (allowed: {sorted(allowed)}){hint}")
     module_name, _, name = str(class_path).rpartition(".")
     try:
         klass = getattr(importlib.import_module(module_name), name)

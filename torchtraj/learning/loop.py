@@ -8,6 +8,12 @@ the combination for the next start.  A failed solve is logged and adds no data.
 After each iteration the loop state is saved atomically, so a killed run started
 again with the same settings continues from the last completed iteration; a
 trajectory already in the store is read back instead of solved again.
+
+Every setting is checked when the loop is built, and an existing run directory is
+checked (fingerprint, checksums) before anything is written to it, so a refused run
+changes nothing on disk.  One process at a time writes a run directory (a lock);
+a run that ends without a single successful trajectory raises :class:`NoSuccessError`
+after saving what it computed.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from torchtraj.errors import ConfigError
+from torchtraj.errors import ConfigError, NoSuccessError, OutOfBoundsError, ShapeError, StoreError
+from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.context import make_flow, make_rollout
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
@@ -48,13 +55,22 @@ class LoopResult:
 
 
 def _rng_state() -> dict:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    """The global RNG states as tensors and plain data (a checkpoint holds nothing else)."""
+    name, key, pos, has_gauss, cached = np.random.get_state()
+    version, internal, gauss_next = random.getstate()
+    return {"torch": torch.get_rng_state(),
+            "numpy": {"name": str(name), "key": torch.from_numpy(np.asarray(key, dtype=np.int64)), "pos": int(pos),
+                      "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
+            "python": {"version": int(version), "state": torch.tensor(internal, dtype=torch.int64),
+                       "gauss_next": None if gauss_next is None else float(gauss_next)}}
 
 
 def _set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
+    npy, py = state["numpy"], state["python"]
+    np.random.set_state((npy["name"], npy["key"].numpy().astype(np.uint32), npy["pos"], npy["has_gauss"],
+                         npy["cached_gaussian"]))
+    random.setstate((py["version"], tuple(int(v) for v in py["state"].tolist()), py["gauss_next"]))
 
 
 class LearningLoop:
@@ -72,10 +88,12 @@ class LearningLoop:
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
                  logger: str = "csv", fingerprint: dict | None = None):
-        if budget < 1:
-            raise ConfigError(f"budget must be at least 1, got {budget}")
-        if points_per_trajectory < 2:
-            raise ConfigError(f"points_per_trajectory must be at least 2, got {points_per_trajectory}")
+        _check_count("budget", budget, 1)
+        _check_count("points_per_trajectory", points_per_trajectory, 2)
+        if max_failures is not None:
+            _check_count("max_failures", max_failures, 0)
+        if logger not in ("csv", "tensorboard", "none"):
+            raise ConfigError(f"logger must be 'csv', 'tensorboard' or 'none', got {logger!r}")
         self.system = system
         self.problem = system.point_to_point() if problem is None else problem
         self.approximator = approximator
@@ -87,7 +105,11 @@ class LearningLoop:
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
         self.dir = RunDirectory(run_dir)
+        _check_problem(self.system, self.problem)
+        _check_simulation(self.simulation)
         self.fingerprint = self._fingerprint(fingerprint)
+        self.run_info: dict | None = None  # written to run.json (with its checksum) once the run is checked
+        self.run_files: dict[str, bytes] = {}  # further files (e.g. config.yaml) written at the same point
 
     # --- identity of a run -------------------------------------------------------------
     def _fingerprint(self, extra: dict | None) -> str:
@@ -125,20 +147,35 @@ class LearningLoop:
             return CSVLogger(save_dir=str(self.dir.root), name="lightning_logs")
         raise ConfigError(f"logger must be 'csv', 'tensorboard' or 'none', got {self.logger_name!r}")
 
-    def _load_state(self) -> dict:
+    def _check_existing(self) -> dict | None:
+        """Read-only checks of the run directory; returns the verified checkpoint (None if new)."""
         state = self.dir.load_checkpoint()
+        stored = state["fingerprint"] if state is not None else None
+        manifest = self.dir.trajectories / "manifest.json"
+        if stored is None and manifest.is_file():  # killed before its first checkpoint
+            try:
+                stored = json.loads(manifest.read_text()).get("provenance", {}).get("fingerprint")
+            except (OSError, ValueError, AttributeError) as exc:
+                raise StoreError(f"{manifest}: unreadable or corrupted manifest ({exc}); restore it from a "
+                                 "backup or start a new run directory") from exc
+        if stored is not None and stored != self.fingerprint:
+            raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
+                              f"{stored} != {self.fingerprint}); use another run_dir")
+        return state
+
+    def _load_state(self) -> dict:
+        state = self._check_existing()
         if state is None:
             first = Candidate(self.problem.x_start.copy(), self.problem.x_start.copy(), "initial")
             return {"attempt": 0, "successes": 0, "failures": 0, "candidate": first.to_dict(), "records": [],
-                    "fingerprint": self.fingerprint}
-        if state["fingerprint"] != self.fingerprint:
-            raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
-                              f"{state['fingerprint']} != {self.fingerprint}); use another run_dir")
+                    "fingerprint": self.fingerprint, "files": {}}
+        rebuild = self.dir.verify_approximators(state.get("files", {}), state["attempt"])
         self.strategy.load_state_dict(state["strategy"])
         if state.get("approximator_state") is not None:
             self.approximator.load_state_dict(state["approximator_state"])
-        elif state.get("approximator") is not None:  # checkpoints of version 0.1.0 referenced a file
-            self.approximator.load_state_dict(torch.load(self.dir.root / state["approximator"], weights_only=False))
+        for rel in rebuild:  # approximator.pt: the checkpoint holds exactly what it must contain
+            log.warning("%s did not match checkpoint.pt; rewriting it from the checkpoint", rel)
+            state["files"][rel] = self.dir.save_approximator(self.approximator, self.dir.root / rel)
         _set_rng_state(state["rng"])
         log.info("resuming %s at attempt %d (%d successful trajectories)", self.dir.root, state["attempt"],
                  state["successes"])
@@ -146,11 +183,30 @@ class LearningLoop:
 
     # --- the loop ----------------------------------------------------------------------
     def run(self) -> LoopResult:
-        """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`."""
-        self.dir.root.mkdir(parents=True, exist_ok=True)
-        state = self._load_state()
-        store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
-        trajectories = {key: store.read(key) for key in store.keys()}
+        """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`.
+
+        Raises :class:`ConfigError` if the directory holds a run with other settings,
+        :class:`StoreError` if a stored file fails its checksum, :class:`LockedError` if
+        another process writes the directory (all before anything is written) and
+        :class:`NoSuccessError` if the run ends without a successful trajectory."""
+        self._check_existing()  # refuse before the lock file (or anything else) is written
+        with self.dir.lock:
+            self.dir.remove_stray_tmp()
+            state = self._load_state()
+            store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
+            trajectories = {key: store.read(key) for key in store.keys()}  # verifies every checksum
+            if self.run_info is not None:
+                self.dir.write_info_checked(self.run_info)
+            for name, data in self.run_files.items():
+                atomic_write_bytes(self.dir.root / name, data)
+            result = self._run(state, store, trajectories)
+        if result.successes == 0:
+            raise NoSuccessError(f"{self.dir.root}: no successful trajectory in {result.attempts} attempt(s) "
+                                 f"({result.stopped_because}); see {self.dir.log} for the solver status of each",
+                                 result)
+        return result
+
+    def _run(self, state: dict, store: TrajectoryStore, trajectories: dict) -> LoopResult:
         solver = self.solver_settings.build(self.system, self.problem)
         ctx = self._context()
         logger = self._make_logger()
@@ -181,6 +237,7 @@ class LearningLoop:
             bar.close()
             if logger is not None:
                 logger.finalize("success")
+        self.dir.write_log(state["records"])  # also repairs a log a kill left one record behind
         return LoopResult(self.dir.root, state["successes"], state["attempt"], state["records"], stopped)
 
     def _iteration(self, state: dict, candidate: Candidate, solver, store, trajectories, ctx) -> dict:
@@ -229,11 +286,44 @@ class LearningLoop:
         attempt = state["attempt"] - 1
         if getattr(self.approximator, "is_fitted", False):
             approx_state = self.approximator.state_dict()
-            self.approximator.save(self.dir.approximator_at(attempt))
-            self.approximator.save(self.dir.latest_approximator)
+            for path in (self.dir.approximator_at(attempt), self.dir.latest_approximator):
+                state["files"][self.dir.relative(path)] = self.dir.save_approximator(self.approximator, path)
             state["approximator_state"] = approx_state  # the checkpoint alone suffices to resume
         state["strategy"] = self.strategy.state_dict()
         state["rng"] = _rng_state()
         state["records"][-1]["bookkeeping_time"] = time.perf_counter() - t0
-        self.dir.save_torch(state, self.dir.checkpoint)
+        self.dir.save_checkpoint(state)  # the commit point of the iteration
         self.dir.write_log(state["records"])
+
+
+def _check_count(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"{name} must be an integer of at least {minimum}, got {value!r}")
+
+
+def _check_problem(system: ControlSystem, problem: PointToPointProblem) -> None:
+    """Dimensions against the system (boxes first), then a finite start inside the state box."""
+    for name, box, n in (("state_box", problem.state_box, system.n_x), ("control_box", problem.control_box,
+                                                                       system.n_u)):
+        if box.dim != n:
+            raise ShapeError(f"problem.{name} has {box.dim} dimension(s) but {system_name(system)} has "
+                             f"{'n_x' if name == 'state_box' else 'n_u'}={n}")
+    if not np.all(np.isfinite(problem.x_start)):
+        raise ConfigError(f"problem.x_start must be finite, got {problem.x_start.tolist()}")
+    if not problem.state_box.contains(problem.x_start):
+        outside = np.flatnonzero((problem.x_start < problem.state_box.lower)
+                                 | (problem.x_start > problem.state_box.upper)).tolist()
+        raise OutOfBoundsError(f"problem.x_start {problem.x_start.tolist()} lies outside the state box in "
+                               f"component(s) {outside}")
+    fixed = problem.goal_fixed
+    goal, lo, hi = problem.x_goal[fixed], problem.state_box.lower[fixed], problem.state_box.upper[fixed]
+    if not np.all(np.isfinite(goal)) or np.any(goal < lo) or np.any(goal > hi):
+        raise OutOfBoundsError(f"problem.x_goal {problem.x_goal.tolist()} must be finite and inside the state box "
+                               "(NaN marks a free component)")
+
+
+def _check_simulation(sim: StrategySimulation) -> None:
+    for name in ("rollout_rtol", "rollout_atol", "flow_rtol", "flow_atol"):
+        value = getattr(sim, name)
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            raise ConfigError(f"simulation.{name} must be a positive finite number, got {value!r}")

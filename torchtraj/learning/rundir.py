@@ -2,31 +2,63 @@
 
     run_dir/
       config.yaml              resolved configuration (written by the CLI)
+      run.json                 system and problem of the run (what load_policy reads), with its checksum
       trajectories/            TrajectoryStore: one file per attempt (failed solves too)
       approximators/           the approximator after every iteration (attempt_0007.pt, ...)
       approximator.pt          the latest approximator (what load_policy reads)
       checkpoint.pt            loop state after the last completed iteration (for resuming)
-      log.csv                  per-iteration log
+      log.csv                  per-iteration log (rebuilt from the checkpoint)
       lightning_logs/          metrics through Lightning's loggers (one version per session)
+      .torchtraj.lock          the lock of the process writing the run (see torchtraj.dirlock)
+
+Trust model: nothing in a run directory is executed.  Torch files hold tensors and plain
+data only and are read with ``weights_only=True``; a stored class path is checked against
+the allowed classes before it is imported (see :meth:`approximators.Approximator.load`).
+Checksums: ``checkpoint.pt`` and every approximator file carry a digest of their content,
+``run.json`` the SHA-256 of its canonical JSON, trajectories theirs in the store's manifest;
+the checkpoint lists the SHA-256 of every approximator file written before it.  A mismatch
+is a :class:`~torchtraj.errors.StoreError` naming the file and what to do.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import logging
+import re
 from pathlib import Path
 
-import torch
-
+from torchtraj.dirlock import DirectoryLock
 from torchtraj.errors import StoreError
-from torchtraj.io import atomic_torch_save, atomic_write_bytes
+from torchtraj.io import (
+    atomic_write_bytes,
+    json_with_digest,
+    load_checked,
+    read_json_with_digest,
+    remove_stray_tmp,
+    save_checked,
+)
+
+log = logging.getLogger("torchtraj.learning")
+
+CHECKPOINT_FORMAT = "torchtraj-checkpoint"
+CHECKPOINT_VERSION = 2
+_ATTEMPT_FILE = re.compile(r"^attempt_(\d{4,})\.pt$")
+#: keys run.json must hold (what load_policy needs)
+RUN_INFO_KEYS = ("system", "system_config", "problem")
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 class RunDirectory:
-    """Paths and atomic I/O of one run directory."""
+    """Paths, lock and checked I/O of one run directory."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self.lock = DirectoryLock(self.root)
 
     @property
     def trajectories(self) -> Path:
@@ -48,20 +80,96 @@ class RunDirectory:
         return self.root / "config.yaml"
 
     @property
+    def info(self) -> Path:
+        return self.root / "run.json"
+
+    @property
     def log(self) -> Path:
         return self.root / "log.csv"
 
-    def save_torch(self, obj, path: Path) -> None:
-        atomic_torch_save(obj, path)
+    def relative(self, path: Path) -> str:
+        return Path(path).relative_to(self.root).as_posix()
+
+    def remove_stray_tmp(self) -> list[Path]:
+        """Delete temporary files a killed write left behind (hold :attr:`lock`)."""
+        return [p for folder in (self.root, self.root / "approximators", self.trajectories)
+                for p in remove_stray_tmp(folder)]
+
+    # --- checkpoint ------------------------------------------------------------------
+    def save_checkpoint(self, state: dict) -> None:
+        """Write the loop state (tensors and plain data only) with its content digest."""
+        save_checked({**state, "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION}, self.checkpoint)
 
     def load_checkpoint(self) -> dict | None:
+        """The loop state, or None without a checkpoint; read with ``weights_only=True`` and verified."""
         if not self.checkpoint.exists():
             return None
-        try:
-            return torch.load(self.checkpoint, weights_only=False)
-        except Exception as exc:  # noqa: BLE001 - any unpickling problem means a damaged file
-            raise StoreError(f"{self.checkpoint}: unreadable checkpoint ({exc})") from exc
+        hint = ("; this run cannot be resumed: start a new run directory (load_policy still reads its "
+                "approximator.pt)")
+        state = load_checked(self.checkpoint, hint)
+        if state.get("format") != CHECKPOINT_FORMAT or state.get("version") != CHECKPOINT_VERSION:
+            raise StoreError(f"{self.checkpoint}: not a torchtraj {CHECKPOINT_VERSION} checkpoint{hint}")
+        return state
 
+    # --- approximator files ------------------------------------------------------------
+    def save_approximator(self, approximator, path: Path) -> str:
+        """``approximator.save(path)``; returns the file's SHA-256 (for the checkpoint's listing)."""
+        approximator.save(path)
+        return file_sha256(path)
+
+    def verify_approximators(self, files: dict[str, str], completed: int) -> list[str]:
+        """Check the approximator files the checkpoint lists (``relative path -> SHA-256``).
+
+        Every listed file must exist and match; a file in ``approximators/`` of an attempt
+        before ``completed`` must be listed (later ones are leftovers of the interrupted
+        iteration and are written again).  ``approximator.pt`` can be rebuilt exactly from the
+        checkpoint and is returned (in the list of files to rebuild) instead of refused."""
+        rebuild = []
+        for rel, sha in sorted(files.items()):
+            path = self.root / rel
+            if path.is_file() and file_sha256(path) == sha:
+                continue
+            if path == self.latest_approximator:
+                rebuild.append(rel)
+                continue
+            what = "is missing" if not path.is_file() else "does not match the checksum in checkpoint.pt"
+            raise StoreError(f"{path} {what}; it cannot be rebuilt exactly: restore it from a backup or start "
+                             "a new run directory")
+        folder = self.root / "approximators"
+        for path in sorted(folder.glob("*")) if folder.is_dir() else []:
+            match = _ATTEMPT_FILE.match(path.name)
+            if match and int(match.group(1)) >= completed:
+                continue
+            if self.relative(path) not in files:
+                raise StoreError(f"{path}: not written by this run (not listed in checkpoint.pt); move it away")
+        return rebuild
+
+    # --- JSON records ----------------------------------------------------------------
+    def write_json(self, path: Path, data: dict) -> None:
+        """Write ``data`` as JSON with the SHA-256 of its canonical form under ``"sha256"``."""
+        atomic_write_bytes(path, json_with_digest(data))
+
+    def read_json(self, path: Path, required: bool = True) -> dict:
+        """Read and verify a file of :meth:`write_json`; files without a checksum (older runs) are
+        accepted unless ``required``.  Problems are :class:`StoreError` naming the file."""
+        return read_json_with_digest(path, "; restore it from a backup or run `torchtraj fit` on the run again",
+                                     required=required)
+
+    def write_info_checked(self, info: dict) -> None:
+        """``run.json`` with its checksum."""
+        self.write_json(self.info, info)
+
+    def read_info_checked(self) -> dict:
+        """``run.json``, verified (its checksum, when it has one, and the keys load_policy needs)."""
+        if not self.info.is_file():
+            raise StoreError(f"{self.info}: not a torchtraj run directory (no run.json)")
+        info = self.read_json(self.info, required=False)
+        missing = [k for k in RUN_INFO_KEYS if k not in info]
+        if missing:
+            raise StoreError(f"{self.info}: lacks {missing}; rerun `torchtraj fit` on the run to rewrite it")
+        return info
+
+    # --- log --------------------------------------------------------------------------
     def write_log(self, records: list[dict]) -> None:
         if not records:
             return
