@@ -173,7 +173,6 @@ def load_torch(path: str | os.PathLike, hint: str = "") -> Any:
     Anything else (a missing, truncated or damaged file, or one holding pickled objects)
     raises :class:`StoreError` naming the file; ``hint`` says what to do about it."""
     import pickle
-    import zipfile
 
     import torch
 
@@ -187,8 +186,7 @@ def load_torch(path: str | os.PathLike, hint: str = "") -> Any:
         raise StoreError(f"{path}: refused to load: the file holds objects other than tensors and plain data "
                          f"(loading it could run code; an older torchtraj's file, or a damaged or forged one: "
                          f"{first}){hint}") from exc
-    except (RuntimeError, OSError, EOFError, ValueError, KeyError, TypeError, AttributeError, IndexError,
-            zipfile.BadZipFile, struct.error, UnicodeDecodeError, MemoryError, OverflowError) as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever a damaged file makes the reader raise
         raise StoreError(f"{path}: unreadable (truncated or corrupted: {type(exc).__name__}){hint}") from exc
 
 

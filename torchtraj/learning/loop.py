@@ -152,12 +152,19 @@ class LearningLoop:
         state = self.dir.load_checkpoint()
         stored = state["fingerprint"] if state is not None else None
         manifest = self.dir.trajectories / "manifest.json"
-        if stored is None and manifest.is_file():  # killed before its first checkpoint
+        if state is None and manifest.is_file():  # at most killed in its first iteration
             try:
-                stored = json.loads(manifest.read_text()).get("provenance", {}).get("fingerprint")
-            except (OSError, ValueError, AttributeError) as exc:
+                data = json.loads(manifest.read_text())
+                stored, keys = data["provenance"].get("fingerprint"), sorted(data["entries"])
+            except (OSError, ValueError, AttributeError, KeyError, TypeError) as exc:
                 raise StoreError(f"{manifest}: unreadable or corrupted manifest ({exc}); restore it from a "
                                  "backup or start a new run directory") from exc
+            later = [k for k in keys if k != "attempt_0000"] + [p.name for p in self.dir.approximator_files()
+                                                                 if p.name != "attempt_0000.pt"]
+            if later:
+                raise StoreError(f"{self.dir.checkpoint} is missing but the run has gone past its first iteration "
+                                 f"({', '.join(later[:3])}, ...): restore checkpoint.pt from a backup or start a "
+                                 "new run directory")
         if stored is not None and stored != self.fingerprint:
             raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
                               f"{stored} != {self.fingerprint}); use another run_dir")

@@ -117,6 +117,11 @@ class RunDirectory:
         approximator.save(path)
         return file_sha256(path)
 
+    def approximator_files(self) -> list[Path]:
+        """The files in ``approximators/``."""
+        folder = self.root / "approximators"
+        return sorted(p for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
+
     def verify_approximators(self, files: dict[str, str], completed: int) -> list[str]:
         """Check the approximator files the checkpoint lists (``relative path -> SHA-256``).
 
@@ -135,8 +140,9 @@ class RunDirectory:
             what = "is missing" if not path.is_file() else "does not match the checksum in checkpoint.pt"
             raise StoreError(f"{path} {what}; it cannot be rebuilt exactly: restore it from a backup or start "
                              "a new run directory")
-        folder = self.root / "approximators"
-        for path in sorted(folder.glob("*")) if folder.is_dir() else []:
+        for path in self.approximator_files():
+            if path.name.startswith(".") and path.name.endswith(".tmp"):
+                continue
             match = _ATTEMPT_FILE.match(path.name)
             if match and int(match.group(1)) >= completed:
                 continue
