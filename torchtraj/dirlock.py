@@ -63,10 +63,14 @@ class DirectoryLock:
         except Timeout:
             raise LockedError(f"{self.root} is in use by {self.holder()}; wait for it to finish or use another "
                               f"directory (lock file {self.lock_path})") from None
-        self._lock, self._depth = lock, 1
         info = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 "command": " ".join(sys.argv)[:300]}
-        atomic_write_bytes(self.info_path, json.dumps(info).encode())
+        try:
+            atomic_write_bytes(self.info_path, json.dumps(info).encode())
+        except BaseException:
+            lock.release()
+            raise
+        self._lock, self._depth = lock, 1
         return self
 
     def release(self) -> None:

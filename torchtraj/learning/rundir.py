@@ -32,6 +32,7 @@ from pathlib import Path
 from torchtraj.dirlock import DirectoryLock
 from torchtraj.errors import StoreError
 from torchtraj.io import (
+    TMP_SUFFIX,
     atomic_write_bytes,
     json_with_digest,
     load_checked,
@@ -118,9 +119,12 @@ class RunDirectory:
         return file_sha256(path)
 
     def approximator_files(self) -> list[Path]:
-        """The files in ``approximators/``."""
+        """The files in ``approximators/`` (without temporary files a kill left behind)."""
         folder = self.root / "approximators"
-        return sorted(p for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
+        if not folder.is_dir():
+            return []
+        return sorted(p for p in folder.iterdir()
+                      if p.is_file() and not (p.name.startswith(".") and p.name.endswith(TMP_SUFFIX)))
 
     def verify_approximators(self, files: dict[str, str], completed: int) -> list[str]:
         """Check the approximator files the checkpoint lists (``relative path -> SHA-256``).
@@ -141,8 +145,6 @@ class RunDirectory:
             raise StoreError(f"{path} {what}; it cannot be rebuilt exactly: restore it from a backup or start "
                              "a new run directory")
         for path in self.approximator_files():
-            if path.name.startswith(".") and path.name.endswith(".tmp"):
-                continue
             match = _ATTEMPT_FILE.match(path.name)
             if match and int(match.group(1)) >= completed:
                 continue

@@ -7,6 +7,9 @@
 
 Keys are ``<name>-<index:04d>``; each entry's manifest metadata holds the start, its
 distance and group.  Generation is resumable: keys already in the store are skipped.
+The settings are checked before the output directory is touched; while generating, the
+directory is locked (one writer) and a kill at any point loses nothing that was stored
+(see :class:`~torchtraj.ocp.store.TrajectoryStore`).
 """
 
 from __future__ import annotations
@@ -16,7 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from torchtraj.box import Box
+from torchtraj.dirlock import DirectoryLock
 from torchtraj.errors import ConfigError
+from torchtraj.io import remove_stray_tmp
 from torchtraj.ocp.collocation import SolverSpec
 from torchtraj.ocp.parallel import solve_many
 from torchtraj.ocp.store import TrajectoryStore
@@ -81,6 +86,12 @@ def generate_testset(
     Failed solves are stored too (``success=False`` with the reason), so a rerun does
     not repeat them; the evaluator filters on ``success``.  Returns the store.
     """
+    for label, value, minimum in (("n_per_group", n_per_group, 1), ("n_total", n_total, 1),
+                                  ("intervals", intervals, 1), ("degree", degree, 1), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+            raise ConfigError(f"{label} must be an integer of at least {minimum}, got {value!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers must be a positive integer or None, got {workers!r}")
     spec = SolverSpec(system=system, system_config=dict(system_config or {}), method=method,
                       intervals=intervals, degree=degree, ipopt_options=ipopt_options)
     model = make_system(system, **spec.system_config)
@@ -90,11 +101,19 @@ def generate_testset(
                                           n_total, seed)
     provenance = {"testset": name, "seed": seed, "n_per_group": n_per_group if name == "distance_groups" else None,
                   "n_total": n_total if name == "previous_work" else None, "solver": spec.to_dict()}
-    store = TrajectoryStore(out, provenance=provenance)
+    with DirectoryLock(out):
+        remove_stray_tmp(out)
+        store = TrajectoryStore(out, provenance=provenance)
+        _solve_missing(store, spec, name, starts, dist, groups, executor, workers, progress)
+    return store
+
+
+def _solve_missing(store: TrajectoryStore, spec: SolverSpec, name: str, starts: np.ndarray, dist: np.ndarray,
+                   groups: list[str], executor: ExecutorSpec, workers: int | None, progress: bool) -> None:
     keys = [f"{name}-{i:04d}" for i in range(len(starts))]
     todo = [i for i, key in enumerate(keys) if key not in store]
     if not todo:
-        return store
+        return
 
     def save(j: int, traj) -> None:
         i = todo[j]
@@ -103,4 +122,3 @@ def generate_testset(
 
     solve_many(spec, starts[todo], executor=executor, workers=workers, progress=progress, on_result=save,
                desc=f"{name} ({len(keys) - len(todo)} cached)")
-    return store
