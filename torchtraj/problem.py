@@ -158,6 +158,10 @@ class PointToPointProblem:
                 if set(box) - {"lower", "upper"}:
                     raise ConfigError(f"{key}: unknown key(s) {sorted(set(box) - {'lower', 'upper'})}")
                 merged[key] = Box(box["lower"], box["upper"])
+        for key in ("state_box", "control_box"):  # report a box of the wrong size as the box's error
+            if base is not None and isinstance(merged.get(key), Box) and merged[key].dim != getattr(base, key).dim:
+                raise ShapeError(f"problem.{key} has {merged[key].dim} dimension(s) but the system's has "
+                                 f"{getattr(base, key).dim}")
         missing = [k for k in ("x_start", "x_goal", "state_box", "control_box") if k not in merged]
         if missing:
             raise ConfigError(f"problem is missing required key(s) {missing}")
