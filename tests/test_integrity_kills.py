@@ -33,12 +33,15 @@ class Killed(BaseException):
     """Stands for SIGKILL: nothing in torchtraj handles it."""
 
 
+REAL_COMMIT = torchtraj.io._commit
+
+
 class Writes:
     """Replaces ``torchtraj.io._commit``: counts commits, kills at commit number ``kill_at``."""
 
     def __init__(self, kill_at: int | None = None):
         self.kill_at, self.count = kill_at, 0
-        self.real = torchtraj.io._commit
+        self.real = REAL_COMMIT
 
     def __call__(self, tmp, path):
         self.count += 1

@@ -181,7 +181,7 @@ class LearningLoop:
         if state.get("approximator_state") is not None:
             self.approximator.load_state_dict(state["approximator_state"])
         for rel in rebuild:  # approximator.pt: the checkpoint holds exactly what it must contain
-            log.warning("%s did not match checkpoint.pt; rewriting it from the checkpoint", rel)
+            log.info("%s was written by an interrupted iteration (or damaged); rewriting it from checkpoint.pt", rel)
             state["files"][rel] = self.dir.save_approximator(self.approximator, self.dir.root / rel)
         _set_rng_state(state["rng"])
         log.info("resuming %s at attempt %d (%d successful trajectories)", self.dir.root, state["attempt"],
