@@ -83,7 +83,7 @@ class ApproximatorContract:
         return _FITTED[key]
 
     def copy_of_fitted(self) -> Approximator:
-        return Approximator.from_state_dict(self.fitted().state_dict())
+        return Approximator.from_state_dict(self.fitted().state_dict(), trusted_classes=[type(self.fitted())])
 
     # ------------------------------------------------------------------ construction and fit
     def test_unfitted_raises_not_fitted(self):
@@ -237,7 +237,7 @@ class ApproximatorContract:
     def test_save_load_identical(self, tmp_path: Path):
         approx = self.fitted()
         path = approx.save(tmp_path / "policy.pt")
-        loaded = Approximator.load(path)
+        loaded = Approximator.load(path, trusted_classes=[type(approx)])  # a backend of your own must be trusted
         assert type(loaded) is type(approx) and loaded.is_fitted
         x, _ = make_data(25, seed=14)
         assert torch.equal(loaded.predict_mean(x), approx.predict_mean(x))
@@ -262,7 +262,9 @@ class ApproximatorContract:
             """
         )
         root = Path(__file__).resolve().parents[1]
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+        cls = type(approx)
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]),
+                   TORCHTRAJ_TRUSTED_CLASSES=f"{cls.__module__}.{cls.__qualname__}")
         proc = subprocess.run([sys.executable, "-c", script], cwd=root, env=env, capture_output=True, text=True,
                               timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]
