@@ -206,3 +206,21 @@ def test_policy_and_testset_errors(tmp_path):
         load_testset(tmp_path)
     with pytest.raises(StoreError, match="no successful"):
         load_testset([Trajectory.failed([0.0, 0.0], 1, "failed")])
+
+
+def test_failure_analysis_names_the_component_the_time_and_the_distance_of_a_box_exit():
+    """Case c: u = -1 (saturated) from (4.9, 2.9), so p(t) = 4.9 + 2.9 t - t^2 / 2 crosses the
+    widened bound 5 * 1.05 = 5.25 at t = 2.9 - sqrt(2.9^2 - 0.7), with v = 2.9 - t."""
+    system = DoubleIntegrator()
+    policy = LinearFeedback(K_DI, [0.0, 0.0], [0.0], control_box=system.control_box)
+    failures: list = []
+    table, _ = evaluate_cases(policy, di_cases(), system, progress=False, keep_failures=3, failures=failures)
+    row = table.set_index("key").loc["c"]
+    t_exit = 2.9 - math.sqrt(2.9 ** 2 - 0.7)
+    assert row["left_component"] == "p"
+    assert row["left_excess"] == pytest.approx(1.05, abs=1e-9)
+    assert row["failure_time_fraction"] == pytest.approx(t_exit / T_REF, abs=1e-7)
+    assert row["failure_distance"] == pytest.approx(math.hypot(5.25, 2.9 - t_exit), abs=1e-6)
+    ok = table.set_index("key").loc["a"]
+    assert ok["left_component"] == "" and math.isnan(ok["failure_time_fraction"])
+    assert [f["key"] for f in failures] == ["c"] and failures[0]["left_component"] == "p"

@@ -266,3 +266,57 @@ def test_adjoint_on_components_finds_peaks_the_norm_hides():
     assert strategy.observe(line_trajectory(t, lam), ctx()) == 2
     with pytest.raises(ConfigError, match="signal"):
         AdjointStrategy(signal="max")
+
+
+class _Fitted:
+    is_fitted = True
+
+
+def test_dagger_proposes_the_state_a_lead_time_before_the_earliest_box_exit():
+    """Closed-form rollouts x(t) = x_start + t c_b with speeds c_b: the fastest one leaves the
+    box |x_0| <= 1 first, at t = (1 - x_start) / c; the candidate is its state `lead` earlier."""
+    from torchtraj.strategies import DAggerStrategy
+
+    box = Box.symmetric([1.0, 1.0])
+    speeds = np.array([0.5, 4.0, 2.0, 1.0])
+
+    def rollout(starts, t):
+        x = starts[:, None, :] + t[None, :, None] * np.stack([speeds, np.zeros(4)], 1)[:, None, :]
+        x[np.abs(x).max(-1) > 1.05] = np.nan  # the simulator's widened box
+        return x
+
+    strategy = DAggerStrategy(probes=4, radius=0.2, r_min=0.2, horizon=1.0, lead=0.1, margin=0.0,
+                              grid_points=1001)
+    ctx = StrategyContext(x0=np.zeros(2), state_box=box, approximator=_Fitted(), x_goal=np.zeros(2),
+                          rollout=rollout)
+    starts = strategy.probe_starts(ctx)
+    np.testing.assert_allclose(np.linalg.norm(starts, axis=1), 0.2)
+    candidate = strategy.propose(ctx)
+    t_exit = (1.05 - starts[1, 0]) / 4.0  # the fastest probe exits first
+    expected = starts[1] + (np.floor(t_exit * 1000) / 1000 - 0.1) * np.array([4.0, 0.0])
+    np.testing.assert_allclose(candidate.x, expected, atol=1e-12)
+    np.testing.assert_allclose(candidate.x_ref, starts[1])
+    assert candidate.strategy == "dagger" and strategy.draws == 1
+    # the next draw uses other probes; the run seed changes them too
+    assert not np.allclose(strategy.probe_starts(ctx), starts)
+    other = DAggerStrategy(probes=4, radius=0.2, r_min=0.2).probe_starts(
+        StrategyContext(x0=np.zeros(2), state_box=box, seed=1))
+    assert not np.allclose(other, starts)
+
+
+def test_dagger_without_an_exit_takes_the_closest_approach_of_the_worst_rollout():
+    from torchtraj.strategies import DAggerStrategy
+
+    box = Box.symmetric([1.0, 1.0])
+
+    def rollout(starts, t):  # every rollout halves its distance to the goal, then drifts back out
+        s = np.minimum(t, 0.5)[None, :, None] - np.maximum(t - 0.5, 0)[None, :, None]
+        return starts[:, None, :] * (1 - s) * np.array([1.0, 1.0])
+
+    strategy = DAggerStrategy(probes=3, radius=0.3, r_min=0.1, horizon=1.0, grid_points=101, margin=0.0)
+    ctx = StrategyContext(x0=np.zeros(2), state_box=box, approximator=_Fitted(), x_goal=np.zeros(2),
+                          rollout=rollout)
+    starts = strategy.probe_starts(ctx)
+    candidate = strategy.propose(ctx)
+    worst = int(np.argmax(np.linalg.norm(starts, axis=1)))
+    np.testing.assert_allclose(candidate.x, 0.5 * starts[worst], atol=1e-12)

@@ -41,6 +41,7 @@ class Workbench:
     def __init__(self, run_dir: Path = Path("runs/default"), progress: bool = True,
                  logger: Literal["csv", "tensorboard", "none"] = "csv", log_level: str = "INFO"):
         self.run_dir = Path(run_dir)
+        self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
         self.logger = logger
         logging.basicConfig(level=getattr(logging, log_level.upper(), logging.INFO),
@@ -85,7 +86,8 @@ class Workbench:
         loop = LearningLoop(system, model, list(strategies), self.run_dir, problem=resolved,
                             solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                             points_per_trajectory=points_per_trajectory, max_failures=max_failures,
-                            simulation=simulation, progress=self.progress, logger=self.logger)
+                            simulation=simulation, progress=self.progress, logger=self.logger,
+                            seed=self.seed)
         write_run_info(self.run_dir, system, resolved, loop.fingerprint)
         result = loop.run()
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
@@ -172,7 +174,10 @@ class TorchTrajCLI(LightningCLI):
         parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
 
     def instantiate_trainer(self, **kwargs):
-        return Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        bench = Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        seed = self._get(self.config, "seed_everything", default=None)
+        bench.seed = 0 if seed in (None, True, False) else int(seed)
+        return bench
 
     def _run_subcommand(self, subcommand: str) -> None:
         if not self.instantiate_only:

@@ -188,15 +188,21 @@ def evaluate_cases(
     nmse_points: int = 100,
     batch_size: int = 100,
     keep_rollouts: int = 0,
+    keep_failures: int = 0,
+    box_widening: float = 0.05,
     progress: bool = True,
     on_batch=None,
+    failures: list | None = None,
 ) -> tuple[pd.DataFrame, list[dict]]:
     """Simulate ``policy`` from every case's start and compute the per-trajectory metrics.
 
     Returns the table (one row per case) and, for the first ``keep_rollouts`` cases,
     dicts with the rollout on the output grid (``t``, ``x``, ``u``) and the reference
     (``t_ref``, ``x_ref``) for plots.  ``on_batch(table_so_far)`` is called after every batch.
+    The first ``keep_failures`` failed rollouts are appended to the list ``failures`` (for the
+    failure figure).  The state box is widened by ``box_widening`` (the simulator's default).
     """
+    failures = [] if failures is None else failures
     problem = problem if problem is not None else system.point_to_point()
     x_goal = np.asarray(problem.x_goal, dtype=np.float64)
     if not np.all(np.isfinite(x_goal)):
@@ -218,6 +224,7 @@ def evaluate_cases(
         x0 = torch.tensor(np.stack([c.trajectory.x[0] for c in chunk]))
         res = simulate(system, policy, x0, torch.tensor(horizon), torch.tensor(grid), method=method,
                        rtol=rtol, atol=atol, step_size=step_size, goal=x_goal, reach_tol=reach_tol,
+                       box_widening=box_widening,
                        stop_at_goal=True, running_cost=problem.running_cost)
         xs = np.take_along_axis(res.x.numpy(), inverse[..., None], 1)
         us = np.take_along_axis(res.u.numpy(), inverse[..., None], 1)
@@ -240,6 +247,10 @@ def evaluate_cases(
             x_common = _hold_last(xs[b, n_grid:])
             x_ref = traj.state_at(common[b])
             failed = event in FAILURE_EVENTS
+            left_component, left_excess = "", math.nan
+            if event == "left_box":
+                left_component, left_excess = M.box_exit(x_fin, system.state_box.lower, system.state_box.upper,
+                                                         box_widening, system.state_names)
             rows.append({
                 "key": case.key, "group": case.group, "distance": case.distance,
                 "t_f_ref": float(traj.final_time), "event": event, "event_time": t_event,
@@ -252,7 +263,17 @@ def evaluate_cases(
                 "time_to_goal": t_event if event == "reached_goal" else math.nan,
                 "handover_time": float(res.switch_time[b]),
                 "n_steps": int(res.n_steps[b]), "n_rejected": int(res.n_rejected[b]),
+                # failure analysis: which state component left the box, when, how far from the goal
+                "left_component": left_component, "left_excess": left_excess,
+                "failure_time_fraction": t_event / float(traj.final_time) if failed else math.nan,
+                "failure_distance": float(np.linalg.norm(x_fin - x_goal)) if failed else math.nan,
             })
+            if failed and len(failures) < keep_failures:
+                valid = np.isfinite(xs[b, :n_grid]).all(-1)
+                failures.append({"key": case.key, "t": np.concatenate([fine[b][valid], [t_event]]),
+                                 "x": np.concatenate([xs[b, :n_grid][valid], x_fin[None]]),
+                                 "t_ref": traj.t, "x_ref": traj.x, "event": event,
+                                 "left_component": left_component})
             if len(rollouts) < keep_rollouts:
                 valid = np.isfinite(xs[b, :n_grid]).all(-1)
                 rollouts.append({"key": case.key, "t": np.concatenate([fine[b][valid], [t_event]]),
@@ -331,11 +352,13 @@ def evaluate(
     def save(table: pd.DataFrame) -> None:
         atomic_write_text(table_path, table.to_csv(index=False))
 
+    failures: list[dict] = []
     table, rollouts = evaluate_cases(
         closed_loop, cases, model, problem, handover=handover, horizon_factor=horizon_factor,
         handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size,
         c_succ=c_succ, reach_tol=reach_tol, n_grid=n_grid, nmse_points=nmse_points,
-        batch_size=batch_size, keep_rollouts=n_plot, progress=progress, on_batch=save)
+        batch_size=batch_size, keep_rollouts=n_plot, keep_failures=n_plot, progress=progress, on_batch=save,
+        failures=failures)
     save(table)
     summary = M.summarize(table)
     summary["settings"] = {
@@ -350,6 +373,8 @@ def evaluate(
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
     plots.plot_fig2({label: table}, out / "fig2_evaluation.png")
     plots.plot_fig3({label: table}, out / "fig3_evaluation.png")
+    if failures:
+        plots.plot_failures(failures, model, out / "failures_vs_reference.png")
     if rollouts:
         plots.plot_joint_space(rollouts, model, out / "trajectories_joint_space.png")
         if hasattr(model, "end_effector"):

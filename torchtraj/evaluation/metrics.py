@@ -178,3 +178,23 @@ def summarize(table, group_column: str = "group", columns: Sequence[str] = _SUMM
         for key, frame in table.groupby(group_column, sort=True):
             groups[str(key)] = block(frame)
     return {"overall": block(table), "groups": groups}
+
+
+def box_exit(x, lower, upper, widening: float = 0.05, names: Sequence[str] | None = None) -> tuple[str, float]:
+    """Which component of ``x (n,)`` lies furthest outside the box ``[lower, upper]`` widened by
+    ``widening`` times its half-width on each side, and by how much.
+
+    Returns ``(name, excess)``: the component (``names[j]`` or ``"x<j>"``) with the largest
+    ``|x_j - centre_j| / half-width_j`` and that ratio (1 on the unwidened bound, ``1 + widening``
+    on the widened one).  A state inside the box gives the component nearest its bound.
+    """
+    x, lo, hi = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, lower, upper))
+    if not x.shape == lo.shape == hi.shape:
+        raise ShapeError(f"box_exit: x {x.shape}, lower {lo.shape}, upper {hi.shape} must agree")
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    ratio = np.where(half > 0, np.abs(x - centre) / np.where(half > 0, half, 1.0), 0.0)
+    if not np.isfinite(ratio).all():
+        ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+    j = int(np.argmax(ratio))
+    name = str(names[j]) if names is not None and len(names) == x.size else f"x{j}"
+    return name, float(ratio[j])

@@ -142,6 +142,49 @@ def plot_joint_space(rollouts: list[dict], system, path: Path | str) -> Path:
     return path
 
 
+def plot_failures(failures: list[dict], system, path: Path | str, widening: float = 0.05) -> Path:
+    """Failed rollouts (solid) against their optimal references (dashed), time in units of the
+    reference's ``t_f``; one panel per state component, velocities in the second row, with the
+    state bound (grey) and the widened bound whose crossing ended the run (red, dotted)."""
+    n_x = system.n_x
+    names = list(getattr(system, "state_names", [f"x{i}" for i in range(n_x)]))
+    cols = n_x // 2 if n_x % 2 == 0 else n_x
+    rows = int(np.ceil(n_x / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.2 * rows), squeeze=False, sharex=True)
+    colours = _colours(len(failures))
+    box = system.state_box
+    for k, ro in enumerate(failures):
+        t_f = float(ro["t_ref"][-1])
+        for i in range(n_x):
+            ax = axes.flat[i]
+            label = f"{ro['key']} (left: {ro.get('left_component', '')})" if i == 0 else None
+            ax.plot(ro["t"] / t_f, ro["x"][:, i], color=colours[k], lw=1.2, label=label)
+            ax.plot(ro["t_ref"] / t_f, ro["x_ref"][:, i], color=colours[k], lw=1.0, ls="--")
+    for i in range(n_x):
+        ax = axes.flat[i]
+        half = 0.5 * (box.upper[i] - box.lower[i])
+        for bound in (box.lower[i], box.upper[i]):
+            ax.axhline(bound, color="0.6", lw=0.8)
+        for bound in (box.lower[i] - widening * half, box.upper[i] + widening * half):
+            ax.axhline(bound, color="tab:red", lw=0.8, ls=":")
+        unit = "rad/s" if i >= n_x // 2 and n_x % 2 == 0 else "rad"
+        ax.set_title(names[i], fontsize=9)
+        ax.set_ylabel(f"{names[i]} [{unit}]", fontsize=8)
+        if i >= n_x - cols:
+            ax.set_xlabel("t / t_f,ref", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n_x:]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=6)
+    fig.suptitle("failed rollouts (solid) vs optimal references (dashed); red: widened state box", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=150)
+    fig.savefig(path.with_suffix(".pdf"))
+    plt.close(fig)
+    return path
+
+
 def plot_tip_path(rollouts: list[dict], system, path: Path | str) -> Path:
     """Cartesian tip paths through the kinematic chain (``system.end_effector``), 3-D."""
     fig = plt.figure(figsize=(7, 6))

@@ -25,15 +25,21 @@ def make_flow(system: ControlSystem, settings: StrategySimulation) -> Flow:
 
 def make_rollout(system: ControlSystem, approximator, control_box: Box, settings: StrategySimulation) -> Rollout:
     """``rollout(x_start (n_x,), t (K,)) -> x (K', n_x)`` under the approximator's mean (clipped);
-    rows after the simulation left the widened box are dropped (``K' <= K``)."""
+    rows after the simulation left the widened box are dropped (``K' <= K``).
+
+    A batch ``x_start (B, n_x)`` is simulated together and gives ``x (B, K, n_x)``, NaN on the
+    grid points after a row left the box."""
 
     def rollout(x_start: np.ndarray, t: np.ndarray) -> np.ndarray:
         policy = LearnedPolicy(approximator, control_box)
-        x0 = torch.as_tensor(np.asarray(x_start)[None], dtype=torch.float64)
+        starts = np.asarray(x_start, dtype=np.float64)
+        x0 = torch.as_tensor(np.atleast_2d(starts), dtype=torch.float64)
         grid = torch.as_tensor(np.asarray(t), dtype=torch.float64)
         result = simulate(system, policy, x0, float(t[-1]), grid, rtol=settings.rollout_rtol,
                           atol=settings.rollout_atol)
-        x = result.x[0].cpu().numpy()
-        return x[np.all(np.isfinite(x), axis=1)]
+        x = result.x.cpu().numpy()
+        if starts.ndim == 2:
+            return x
+        return x[0][np.all(np.isfinite(x[0]), axis=1)]
 
     return rollout

@@ -32,6 +32,7 @@ from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
 from torchtraj.systems import ControlSystem, system_name
+from torchtraj.threads import pinned_threads
 
 log = logging.getLogger("torchtraj.learning")
 
@@ -63,7 +64,11 @@ class LearningLoop:
     ``strategy`` is one strategy or a list (combined with :class:`RoundRobin`).
     ``budget`` successful trajectories; at most ``max_failures`` failed solves (default:
     ``budget``).  ``points_per_trajectory`` data points per trajectory, evenly spaced in
-    time.  ``data_filter`` overrides the approximator's default filter.
+    time.  ``data_filter`` overrides the approximator's default filter.  ``seed`` is the
+    run's seed, seen by strategies that draw random numbers without a seed of their own
+    (scrambled Halton, uniform ball, Latin hypercube).  ``threads`` torch and BLAS threads
+    for the run (default 1, so that a run stores the same data whatever the machine's thread
+    setting; ``None`` leaves the process's setting).
     """
 
     def __init__(self, system: ControlSystem, approximator, strategy: Strategy | list[Strategy],
@@ -71,7 +76,8 @@ class LearningLoop:
                  solver: Transcription | None = None, data_filter=None, budget: int = 30,
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
-                 logger: str = "csv", fingerprint: dict | None = None):
+                 logger: str = "csv", fingerprint: dict | None = None, seed: int = 0,
+                 threads: int | None = 1):
         if budget < 1:
             raise ConfigError(f"budget must be at least 1, got {budget}")
         if points_per_trajectory < 2:
@@ -86,6 +92,10 @@ class LearningLoop:
         self.max_failures = int(budget if max_failures is None else max_failures)
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
+        self.seed = int(seed)
+        if threads is not None and int(threads) < 1:
+            raise ConfigError(f"threads must be at least 1 or None, got {threads}")
+        self.threads = None if threads is None else int(threads)
         self.dir = RunDirectory(run_dir)
         self.fingerprint = self._fingerprint(fingerprint)
 
@@ -99,7 +109,7 @@ class LearningLoop:
             "solver": self.solver_settings.to_dict(), "points": self.points,
             "approximator": [type(self.approximator).__name__, getattr(self.approximator, "config", dict)()],
             "strategy": repr(getattr(self.strategy, "strategies", self.strategy)),
-            "filter": repr(self.data_filter), "extra": extra or {},
+            "filter": repr(self.data_filter), "seed": self.seed, "extra": extra or {},
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -110,6 +120,7 @@ class LearningLoop:
             x_goal=self.problem.x_goal,
             flow=make_flow(self.system, self.simulation),
             rollout=make_rollout(self.system, self.approximator, self.problem.control_box, self.simulation),
+            seed=self.seed,
         )
 
     def _make_logger(self):
@@ -147,6 +158,10 @@ class LearningLoop:
     # --- the loop ----------------------------------------------------------------------
     def run(self) -> LoopResult:
         """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`."""
+        with pinned_threads(self.threads):
+            return self._run()
+
+    def _run(self) -> LoopResult:
         self.dir.root.mkdir(parents=True, exist_ok=True)
         state = self._load_state()
         store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})

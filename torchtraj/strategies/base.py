@@ -36,6 +36,8 @@ class StrategyContext:
     x_goal: np.ndarray | None = None
     flow: Flow | None = None
     rollout: Rollout | None = None
+    #: the run's seed: strategies that draw random numbers and have no seed of their own use it
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -62,12 +64,19 @@ def summed_variance(approximator, x: np.ndarray) -> np.ndarray:
     return posterior.variance.sum(-1).detach().cpu().numpy()
 
 
+#: variances within this relative distance of the largest count as a tie (broken by pool order),
+#: so that round-off (another BLAS thread count, another machine) cannot flip the choice
+TIE_RTOL = 1e-9
+
+
 def pick_max_variance(candidates: list[Candidate], approximator) -> int:
     """Index of the candidate with the largest summed variance (the first one if there is
-    no fitted approximator yet)."""
+    no fitted approximator yet); near-ties (``TIE_RTOL``) go to the earliest candidate."""
     if approximator is None or not getattr(approximator, "is_fitted", True) or len(candidates) == 1:
         return 0
-    return int(np.argmax(summed_variance(approximator, np.stack([c.x for c in candidates]))))
+    variance = summed_variance(approximator, np.stack([c.x for c in candidates]))
+    best = float(np.max(variance))
+    return int(np.flatnonzero(variance >= best - TIE_RTOL * abs(best))[0])
 
 
 class Strategy(ABC):

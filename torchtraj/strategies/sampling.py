@@ -13,13 +13,26 @@ from torchtraj.strategies.base import Candidate, Strategy, StrategyContext, unit
 from torchtraj.strategies.feasibility import make_feasible
 
 
-def halton_direction(index: int, dim: int) -> np.ndarray:
-    """Point ``index`` (0-based) of the unscrambled ``dim``-D Halton sequence, mapped from
-    ``[0, 1]^dim`` to ``[-1, 1]^dim`` so that directions cover every orthant."""
-    engine = qmc.Halton(d=dim, scramble=False)
+def halton_direction(index: int, dim: int, scramble_seed: int | None = None) -> np.ndarray:
+    """Point ``index`` (0-based) of the ``dim``-D Halton sequence, mapped from ``[0, 1]^dim``
+    to ``[-1, 1]^dim`` so that directions cover every orthant.
+
+    ``scramble_seed=None`` gives the unscrambled sequence (the paper's); an integer gives
+    scipy's scrambled (Owen-type permutation) sequence drawn with that seed, so that runs with
+    different seeds see different, equally well spread directions.
+    """
+    if scramble_seed is None:
+        engine = qmc.Halton(d=dim, scramble=False)
+    else:
+        engine = qmc.Halton(d=dim, scramble=True, seed=np.random.default_rng([int(scramble_seed), 0x4A17]))
     if index:
         engine.fast_forward(index)
     return 2.0 * engine.random(1)[0] - 1.0
+
+
+def run_seed(own: int | None, ctx: StrategyContext) -> int:
+    """A strategy's effective seed: its own if set, else the run's (``ctx.seed``)."""
+    return int(ctx.seed if own is None else own)
 
 
 def _corrected(x_start, ctx: StrategyContext, name: str, nu_max: float) -> Candidate:
@@ -33,19 +46,26 @@ class HaltonStrategy(Strategy):
 
     The sequence starts at ``start_index`` (default 1: point 0 of the unscrambled sequence is
     the corner ``(-1, ..., -1)`` after mapping); points with ``h_i = 0`` are skipped.
+
+    ``scramble=False`` (default) is the paper's deterministic sequence: every seed gives the
+    same run.  With ``scramble=True`` the sequence is scrambled with ``seed`` (default: the
+    run's seed), which gives the GP pipeline a measurable seed-to-seed spread.
     """
 
     mu: float = 0.3
     start_index: int = 1
     nu_max: float = 0.7
+    scramble: bool = False
+    seed: int | None = None
     name: str = "halton"
     index: int = field(default=-1, init=False)
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
         if self.index < 0:
             self.index = self.start_index
+        scramble_seed = run_seed(self.seed, ctx) if self.scramble else None
         while True:
-            direction = unit(halton_direction(self.index, len(ctx.x0)))
+            direction = unit(halton_direction(self.index, len(ctx.x0), scramble_seed))
             self.index += 1
             if direction is not None:
                 return _corrected(np.asarray(ctx.x0) + self.mu * direction, ctx, self.name, self.nu_max)
@@ -73,15 +93,16 @@ class CountingStrategy(Strategy):
 
 @dataclass
 class UniformBallStrategy(CountingStrategy):
-    """Baseline: start states drawn uniformly from the ball of ``radius`` around ``x_0``."""
+    """Baseline: start states drawn uniformly from the ball of ``radius`` around ``x_0``
+    (``seed``: default the run's)."""
 
     radius: float = 0.3
-    seed: int = 0
+    seed: int | None = None
     nu_max: float = 0.7
     name: str = "uniform_ball"
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
-        rng = np.random.default_rng([self.seed, self.draws])  # reproducible per draw, resumable
+        rng = np.random.default_rng([run_seed(self.seed, ctx), self.draws])  # reproducible per draw, resumable
         self.draws += 1
         n = len(ctx.x0)
         direction = unit(rng.standard_normal(n))
@@ -92,17 +113,18 @@ class UniformBallStrategy(CountingStrategy):
 @dataclass
 class LatinHypercubeStrategy(CountingStrategy):
     """Baseline (related work [7]): a Latin hypercube of ``samples`` points in the cube
-    ``x_0 +/- half_width``, taken in turn; a new hypercube is drawn when one is used up."""
+    ``x_0 +/- half_width``, taken in turn; a new hypercube is drawn when one is used up
+    (``seed``: default the run's)."""
 
     samples: int = 30
     half_width: float = 0.3
-    seed: int = 0
+    seed: int | None = None
     nu_max: float = 0.7
     name: str = "latin_hypercube"
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
         block, within = divmod(self.draws, self.samples)
-        points = qmc.LatinHypercube(d=len(ctx.x0), seed=np.random.default_rng([self.seed, block])).random(self.samples)
+        points = qmc.LatinHypercube(d=len(ctx.x0), seed=np.random.default_rng([run_seed(self.seed, ctx), block])).random(self.samples)
         self.draws += 1
         x = np.asarray(ctx.x0) + self.half_width * (2.0 * points[within] - 1.0)
         return _corrected(x, ctx, self.name, self.nu_max)
