@@ -124,7 +124,8 @@ class LatinHypercubeStrategy(CountingStrategy):
 
     def propose(self, ctx: StrategyContext) -> Candidate | None:
         block, within = divmod(self.draws, self.samples)
-        points = qmc.LatinHypercube(d=len(ctx.x0), seed=np.random.default_rng([run_seed(self.seed, ctx), block])).random(self.samples)
+        rng = np.random.default_rng([run_seed(self.seed, ctx), block])
+        points = qmc.LatinHypercube(d=len(ctx.x0), seed=rng).random(self.samples)
         self.draws += 1
         x = np.asarray(ctx.x0) + self.half_width * (2.0 * points[within] - 1.0)
         return _corrected(x, ctx, self.name, self.nu_max)
