@@ -1,5 +1,6 @@
 """A 2 x 2 grid of tiny scenarios through the process executor, resumed, and its report."""
 
+import csv
 import json
 from pathlib import Path
 
@@ -57,3 +58,47 @@ def test_study_and_report_configs_parse():
         TorchTrajCLI(args=["study", "--config", str(CONFIGS / "study" / name)], instantiate_only=True)
     for name in ("tiny_report.yaml", "paper_report.yaml"):
         TorchTrajCLI(args=["report", "--config", str(CONFIGS / "study" / name)], instantiate_only=True)
+
+
+def test_learning_curve_study_evaluates_each_budget_from_the_saved_approximators(tmp_path):
+    """Budgets [1, 2] with two seeds of a seed-dependent strategy: one run per cell up to 2
+    trajectories, an evaluation per budget from the per-attempt approximator, a curves figure."""
+    from torchtraj.evaluation import evaluate
+    from torchtraj.policy import attempt_for_budget
+    from torchtraj.study.curves import curve_table
+
+    testset = tmp_path / "testset"
+    generate_testset(name="distance_groups", out=testset, n_per_group=1, system="double_integrator",
+                     intervals=20, executor="serial", progress=False)
+    overlay = tmp_path / "uniform.yaml"
+    overlay.write_text("strategies:\n  - class_path: torchtraj.strategies.UniformBallStrategy\n"
+                       "    init_args: {radius: 0.5}\n")
+    records = run_study(out=tmp_path / "study", base_configs={"gp": str(CONFIGS / "double_integrator_gp.yaml")},
+                        scenarios={"uniform": str(overlay)},
+                        grid=[{"scenarios": ["uniform"], "approximators": ["gp"], "seeds": [0, 1]}],
+                        evaluations={"dg": {"testset": str(testset), "system": "double_integrator", "n_plot": 0}},
+                        budgets=[2, 1], executor="serial")
+    assert sorted(r["name"] for r in records) == ["uniform__gp__seed0", "uniform__gp__seed1"]
+    study = tmp_path / "study"
+    starts = []
+    for seed in (0, 1):
+        run = study / f"uniform__gp__seed{seed}" / "run"
+        assert len((run / "log.csv").read_text().splitlines()) == 1 + 2  # one run, to the largest budget
+        with open(run / "log.csv", newline="") as fh:
+            starts.append([row["x_start"] for row in csv.DictReader(fh)])
+        for budget in (1, 2):
+            summary = json.loads((study / f"uniform__gp__seed{seed}" / "dg" / f"budget_{budget:03d}"
+                                  / "summary.json").read_text())
+            assert summary["settings"]["budget"] == budget
+            # the same numbers as evaluating that attempt's approximator directly
+            direct = evaluate(str(run), str(testset), out_dir=tmp_path / f"direct{seed}{budget}",
+                              system="double_integrator", attempt=attempt_for_budget(run, budget),
+                              n_plot=0, progress=False)
+            assert direct["overall"] == summary["overall"]
+    assert starts[0][1] != starts[1][1]  # the run seed reached the uniform-ball strategy
+    table = curve_table(study, "dg", json.loads((study / "cells.json").read_text()))
+    assert sorted(zip(table["seed"], table["budget"])) == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    assert table["n"].eq(6).all()
+    report = write_report(study, figures=[{"kind": "curves", "name": "curve", "evaluation": "dg"}])
+    assert "| gp | uniform |" in report.read_text()
+    assert (study / "curve.png").is_file() and (study / "curve.pdf").is_file()

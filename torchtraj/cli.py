@@ -176,7 +176,7 @@ class TorchTrajCLI(LightningCLI):
     def instantiate_trainer(self, **kwargs):
         bench = Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
         seed = self._get(self.config, "seed_everything", default=None)
-        bench.seed = 0 if seed in (None, True, False) else int(seed)
+        bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
         return bench
 
     def _run_subcommand(self, subcommand: str) -> None:

@@ -7,13 +7,14 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
 import torch
 
 from approximators import Approximator
-from torchtraj.errors import StoreError
+from torchtraj.errors import ConfigError, StoreError
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi
@@ -48,14 +49,38 @@ class TrainedPolicy:
         return SwitchedPolicy(learned, pi, c_in=c_in, c_out=c_out)
 
 
-def load_policy(run_dir: str | Path, attempt: int | None = None) -> TrainedPolicy:
-    """The policy a run learned: after its last iteration, or after ``attempt`` (0-based)."""
+def attempt_for_budget(run_dir: str | Path, budget: int) -> int:
+    """The (0-based) attempt after which the run at ``run_dir`` held ``budget`` successful
+    trajectories, read from its ``log.csv``; a :class:`ConfigError` if it never did."""
+    if int(budget) < 1:
+        raise ConfigError(f"budget must be at least 1, got {budget}")
+    run = RunDirectory(run_dir)
+    if not run.log.is_file():
+        raise StoreError(f"{run.log}: no log; is {run.root} a torchtraj run directory?")
+    with open(run.log, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if int(row["successes"]) >= int(budget):
+                return int(row["attempt"])
+    raise ConfigError(f"{run.root} never reached {budget} successful trajectories; continue it with a larger "
+                      "budget or pick a smaller one")
+
+
+def load_policy(run_dir: str | Path, attempt: int | None = None, budget: int | None = None) -> TrainedPolicy:
+    """The policy a run learned: after its last iteration, after ``attempt`` (0-based), or after
+    the attempt that completed ``budget`` successful trajectories (per-attempt approximators
+    are kept, so a learning curve needs no retraining)."""
     run = RunDirectory(run_dir)
     info_path = run.root / "run.json"
     if not info_path.is_file():
         raise StoreError(f"{info_path}: not a torchtraj run directory (no run.json)")
+    if attempt is not None and budget is not None:
+        raise ConfigError("give attempt or budget, not both")
     info = json.loads(info_path.read_text())
     system = make_system(info["system"], **info["system_config"])
     problem = PointToPointProblem.from_dict(info["problem"])
+    if budget is not None:
+        attempt = attempt_for_budget(run.root, budget)
     path = run.latest_approximator if attempt is None else run.approximator_at(attempt)
+    if not path.is_file():
+        raise StoreError(f"{path}: no approximator saved for attempt {attempt}")
     return TrainedPolicy(Approximator.load(path), system, problem)

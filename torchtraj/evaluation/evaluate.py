@@ -116,7 +116,8 @@ def _load_entry_point(spec: str):
 
 
 def resolve_policy(policy, system: ControlSystem, handover: bool = False, c_in: float = 0.15,
-                   c_out: float = 0.6, x_goal=None, u_goal=None, exit_distance: str = "state") -> Policy:
+                   c_out: float = 0.6, x_goal=None, u_goal=None, exit_distance: str = "state",
+                   attempt: int | None = None, budget: int | None = None) -> Policy:
     """A simulation :class:`Policy` from a Policy, a trained policy (``closed_loop``), an
     approximator (``predict_mean``), a run directory or an entry point ``"pkg.mod:attr"``
     (an object of those kinds, or a zero-argument factory of one).
@@ -124,13 +125,19 @@ def resolve_policy(policy, system: ControlSystem, handover: bool = False, c_in: 
     With ``handover`` a plain learned policy is wrapped in the paper's :class:`SwitchedPolicy`
     with the LQR-PI controller designed at the goal (``x_goal``, ``u_goal``; default: the
     trained policy's problem, else the system's); ``exit_distance`` as in :class:`SwitchedPolicy`.
+    ``attempt`` / ``budget`` pick an earlier approximator of a run directory (see
+    :func:`torchtraj.load_policy`).
     """
+    if (attempt is not None or budget is not None) and not isinstance(policy, (str, os.PathLike)):
+        raise ConfigError("attempt and budget select an approximator of a run directory; policy is not one")
     if isinstance(policy, (str, os.PathLike)):
         path = Path(policy)
         if path.is_dir() and (path / "run.json").is_file():
             from torchtraj.policy import load_policy
 
-            policy = load_policy(path)
+            policy = load_policy(path, attempt=attempt, budget=budget)
+        elif attempt is not None or budget is not None:
+            raise ConfigError(f"attempt and budget need a run directory; {policy!r} is not one")
         else:
             policy = _load_entry_point(str(policy))
     if hasattr(policy, "closed_loop") and not isinstance(policy, Policy):
@@ -312,6 +319,8 @@ def evaluate(
     n_plot: int = 5,
     label: str | None = None,
     progress: bool = True,
+    attempt: int | None = None,
+    budget: int | None = None,
 ) -> dict:
     """Evaluate ``policy`` on the test set at ``testset`` and write the results to ``out_dir``.
 
@@ -332,6 +341,9 @@ def evaluate(
         limit: evaluate only the first ``limit`` test trajectories.
         n_plot: trajectories drawn in joint space and Cartesian space.
         label: name of this policy in the figures (default: ``out_dir``'s name).
+        attempt: evaluate the run directory's approximator after this (0-based) attempt.
+        budget: evaluate the run directory's approximator after its ``budget``-th successful
+            trajectory (a point of a learning curve; no retraining).
 
     Returns the summary (also written to ``summary.json``).
     """
@@ -343,7 +355,7 @@ def evaluate(
     if limit is not None:
         cases = cases[: int(limit)]
     closed_loop = resolve_policy(policy, model, handover, c_in, c_out, problem.x_goal, problem.u_goal,
-                                 exit_distance)
+                                 exit_distance, attempt=attempt, budget=budget)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table_path = out / "per_trajectory.csv"
@@ -368,7 +380,7 @@ def evaluate(
         "c_succ": c_succ, "reach_tol": reach_tol,
         "horizon_factor": horizon_factor, "handover_horizon": handover_horizon, "method": method,
         "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,
-        "nmse_points": nmse_points, "label": label, "n_cases": len(cases),
+        "nmse_points": nmse_points, "label": label, "n_cases": len(cases), "attempt": attempt, "budget": budget,
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
     plots.plot_fig2({label: table}, out / "fig2_evaluation.png")

@@ -19,6 +19,7 @@ import pandas as pd
 from torchtraj.errors import StoreError
 from torchtraj.evaluation.plots import plot_fig2, plot_fig3
 from torchtraj.io import atomic_write_bytes
+from torchtraj.study.curves import CURVE_METRICS, curve_summary, curve_table, plot_learning_curves
 
 #: per-run quantities of the comparison table: (column, how to reduce a run's table)
 RUN_METRICS = {
@@ -101,7 +102,9 @@ def write_report(study: Path, figures: list[dict] | None = None, comparisons: li
     """Write ``report.md`` and the figures; returns the report's path.
 
     ``figures``: items ``{"kind": "fig2", "name": ..., "evaluation": ..., "cells": {label: cell}}`` or
-    ``{"kind": "fig3", "name": ..., "cells": {label: [cell, evaluation]}}``.
+    ``{"kind": "fig3", "name": ..., "cells": {label: [cell, evaluation]}}`` or
+    ``{"kind": "curves", "name": ..., "evaluation": ..., "metric": "success" | "reached"}`` (a study
+    run with ``budgets``).
     ``comparisons``: evaluations to tabulate per scenario and approximator.
     """
     study = Path(study)
@@ -122,8 +125,21 @@ def write_report(study: Path, figures: list[dict] | None = None, comparisons: li
                                      "median end time [s]": float(np.nanmedian(t["end_time"]))}
                                     for label, t in tables.items()])
             parts.append(f"## {name}\n\n![{name}]({path.name})\n\n" + _markdown(summary.round(4)))
+        elif spec["kind"] == "curves":
+            table = curve_table(study, spec["evaluation"], load_cells(study))
+            metric = spec.get("metric", "success")
+            path = plot_learning_curves(table, study / f"{name}.png", metric, spec.get("title"))
+            summary = curve_summary(table, metric)
+            summary["median [min, max]"] = [f"{m:.1f} [{lo:.1f}, {hi:.1f}]" for m, lo, hi in
+                                            zip(summary["median"], summary["min"], summary["max"])]
+            wide = summary.pivot_table(index=["approximator", "scenario"], columns="budget",
+                                       values="median [min, max]", aggfunc="first").reset_index()
+            wide.columns = [str(c) for c in wide.columns]
+            parts.append(f"## {name}\n\n![{name}]({path.name})\n\n{CURVE_METRICS[metric]} on "
+                         f"`{spec['evaluation']}`, median [min, max] over seeds, by number of trajectories:\n\n"
+                         + _markdown(wide))
         else:
-            raise StoreError(f"unknown figure kind {spec['kind']!r} (fig2 or fig3)")
+            raise StoreError(f"unknown figure kind {spec['kind']!r} (fig2, fig3 or curves)")
     for evaluation in comparisons or []:
         parts.append(f"## Approximators on `{evaluation}` (mean ± std over seeds)\n\n"
                      + _markdown(comparison(study, evaluation)))

@@ -49,6 +49,7 @@ class CellTask:
     configs: list[str]
     evaluations: dict[str, dict]
     fit_overrides: list[str] = field(default_factory=list)
+    budgets: list[int] = field(default_factory=list)
 
 
 def cells_of(grid: list[dict], evaluations: list[str]) -> dict[Cell, list[str]]:
@@ -90,26 +91,40 @@ def run_cell(task: CellTask) -> dict:
     args += ["--seed_everything", str(task.cell.seed), "--model.init_args.seed", str(task.cell.seed),
              "--trainer.run_dir", str(run_dir),
              "--trainer.progress", "false", "--trainer.logger", "none", *task.fit_overrides]
-    done = [name for name in task.evaluations if (cell_dir / name / "summary.json").exists()]
+    if task.budgets:  # a learning curve: one run up to the largest budget, evaluated at each
+        args += ["--budget", str(max(task.budgets))]
+    targets = [(name, budget, evaluation_dir(cell_dir, name, budget))
+               for name in task.evaluations for budget in (task.budgets or [None])]
     previous = cell_dir / "cell.json"
-    if len(done) == len(task.evaluations) and previous.exists():  # finished in an earlier session
-        return json.loads(previous.read_text())
+    if all((out / "summary.json").exists() for _, _, out in targets) and previous.exists():
+        return json.loads(previous.read_text())  # finished in an earlier session
     start = time.perf_counter()
     TorchTrajCLI(args=args)
     record["fit_wall_time"] = time.perf_counter() - start
-    for name, settings in task.evaluations.items():
-        out_dir = cell_dir / name
+    for name, budget, out_dir in targets:
+        settings = task.evaluations[name]
         summary_path = out_dir / "summary.json"
         start = time.perf_counter()
         if not summary_path.exists():
             eval_args = ["evaluate", "--policy", str(run_dir), "--out_dir", str(out_dir), "--label",
                          task.cell.name, "--progress", "false"]
+            if budget is not None:
+                eval_args += ["--budget", str(budget)]
             for key, value in settings.items():
                 eval_args += [f"--{key}", json.dumps(value) if not isinstance(value, str) else value]
             TorchTrajCLI(args=eval_args)
-        record["evaluations"][name] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start}
+        key = name if budget is None else f"{name}@{budget}"
+        record["evaluations"][key] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start,
+                                      "evaluation": name, "budget": budget}
     atomic_write_bytes(previous, json.dumps(record, indent=1).encode())
     return record
+
+
+def evaluation_dir(cell_dir: Path, evaluation: str, budget: int | None = None) -> Path:
+    """Where a cell's evaluation lives: ``<cell>/<evaluation>/``, or ``<cell>/<evaluation>/budget_<k>/``
+    for the policy after ``k`` successful trajectories of a learning-curve study."""
+    out = Path(cell_dir) / evaluation
+    return out if budget is None else out / f"budget_{int(budget):03d}"
 
 
 def _failed(task: CellTask, reason: str) -> dict:
@@ -125,6 +140,7 @@ def run_study(
     fit_overrides: list[str] | None = None,
     executor: ExecutorSpec = "process",
     workers: int | None = None,
+    budgets: list[int] | None = None,
 ) -> list[dict]:
     """Run every cell of ``grid`` and its evaluations; returns the cell records (also in ``cells.json``).
 
@@ -136,6 +152,9 @@ def run_study(
         evaluations: evaluation name -> arguments of ``torchtraj evaluate`` (``testset``, ``handover``, ...).
         fit_overrides: extra command-line arguments of every ``fit`` (e.g. ``["--budget", "10"]``).
         executor, workers: how cells run side by side (``serial``, ``process`` or ``ray``).
+        budgets: a learning-curve study: every run goes to ``max(budgets)`` successful trajectories
+            and every evaluation is made of the policy after each budget (``<evaluation>/budget_<k>/``),
+            from the run's saved per-attempt approximators.
     """
     from torchtraj.parallel import make_executor
 
@@ -150,8 +169,11 @@ def run_study(
             raise ConfigError(f"cell {cell.name}: unknown scenario {cell.scenario!r}; known: {sorted(scenarios)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    budgets = sorted({int(b) for b in budgets or []})
+    if budgets and budgets[0] < 1:
+        raise ConfigError(f"budgets must be at least 1, got {budgets}")
     tasks = [CellTask(cell, str(out), [base_configs[cell.approximator], scenarios[cell.scenario]],
-                      {name: evaluations[name] for name in names}, list(fit_overrides or []))
+                      {name: evaluations[name] for name in names}, list(fit_overrides or []), budgets)
              for cell, names in cells.items()]
     records: list[dict | None] = [None] * len(tasks)
 

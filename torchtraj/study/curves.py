@@ -1,0 +1,97 @@
+"""Learning curves of a study run with ``budgets``: success against the number of trajectories.
+
+``curve_table(study, evaluation)`` collects one row per (scenario, approximator, seed,
+budget) from ``<cell>/<evaluation>/budget_<k>/per_trajectory.csv``; ``curve_summary`` reduces
+the seeds (median, min, max, mean, std); ``plot_learning_curves`` draws median and range.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from torchtraj.errors import StoreError
+
+_BUDGET = re.compile(r"^budget_(\d+)$")
+
+#: what a curve can show: column of the table -> label
+CURVE_METRICS = {"success": "successes [% of test starts]", "reached": "reached 1e-3 [% of test starts]"}
+
+
+def curve_table(study: Path | str, evaluation: str, cells: list[dict]) -> pd.DataFrame:
+    """Rows ``scenario, approximator, seed, budget, n, success, reached, median_final_distance``
+    (success and reached in percent) for every evaluated budget of ``evaluation`` in the study's
+    ``cells`` (its ``cells.json`` records)."""
+    study = Path(study)
+    rows = []
+    for record in cells:
+        if "error" in record:
+            continue
+        root = study / record["name"] / evaluation
+        if not root.is_dir():
+            continue
+        for sub in sorted(root.iterdir()):
+            match = _BUDGET.match(sub.name)
+            if not match or not (sub / "per_trajectory.csv").is_file():
+                continue
+            table = pd.read_csv(sub / "per_trajectory.csv")
+            rows.append({"scenario": record["scenario"], "approximator": record["approximator"],
+                         "seed": int(record["seed"]), "budget": int(match.group(1)), "n": len(table),
+                         "success": 100.0 * float(table["success"].mean()),
+                         "reached": 100.0 * float(table["reached"].mean()),
+                         "median_final_distance": float(np.nanmedian(table["final_distance"]))})
+    if not rows:
+        raise StoreError(f"{study}: no learning-curve evaluations of {evaluation!r} (budget_<k> folders)")
+    return pd.DataFrame(rows).sort_values(["approximator", "scenario", "budget", "seed"], ignore_index=True)
+
+
+def curve_summary(table: pd.DataFrame, metric: str = "success") -> pd.DataFrame:
+    """Per (approximator, scenario, budget): seeds, median, min, max, mean and std of ``metric``."""
+    grouped = table.groupby(["approximator", "scenario", "budget"], sort=True)[metric]
+    out = grouped.agg(seeds="count", median="median", min="min", max="max", mean="mean", std="std")
+    return out.reset_index()
+
+
+def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "success",
+                         title: str | None = None) -> Path:
+    """One panel per approximator: ``metric`` against the number of trajectories, one line per
+    scenario (median over seeds, the band spans min to max over seeds).  PNG and PDF."""
+    import matplotlib.pyplot as plt
+
+    if metric not in CURVE_METRICS:
+        raise StoreError(f"unknown curve metric {metric!r}; known: {sorted(CURVE_METRICS)}")
+    summary = curve_summary(table, metric)
+    approximators = list(dict.fromkeys(summary["approximator"]))
+    scenarios = list(dict.fromkeys(table.sort_values("scenario")["scenario"]))
+    colours = {s: plt.get_cmap("tab10")(i % 10) for i, s in enumerate(scenarios)}
+    fig, axes = plt.subplots(1, len(approximators), figsize=(3.5 * len(approximators), 3.0), squeeze=False,
+                             sharey=True)
+    for ax, approximator in zip(axes[0], approximators):
+        part = summary[summary["approximator"] == approximator]
+        for scenario in scenarios:
+            s = part[part["scenario"] == scenario]
+            if s.empty:
+                continue
+            seeds = int(s["seeds"].min())
+            ax.plot(s["budget"], s["median"], marker="o", ms=3, lw=1.4, color=colours[scenario],
+                    label=f"{scenario} ({seeds} seeds)")
+            ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
+        ax.set_title(approximator, fontsize=9)
+        ax.set_xlabel("trajectories in the training set", fontsize=8)
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    axes[0, 0].set_ylabel(CURVE_METRICS[metric], fontsize=8)
+    axes[0, -1].legend(fontsize=6, loc="lower right")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=150)
+    fig.savefig(path.with_suffix(".pdf"))
+    plt.close(fig)
+    return path
