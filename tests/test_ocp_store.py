@@ -102,3 +102,23 @@ def test_plot_of_a_trajectory_is_written(tmp_path, trajs):
     fig = plot_trajectory(trajs[0], tmp_path / "traj.png", state_names=["p", "v"])
     assert (tmp_path / "traj.png").stat().st_size > 10_000
     assert len(fig.axes) == 3 and len(fig.axes[0].lines) == 4  # 2 curves + 2 grid markers
+
+
+def test_control_spaced_samples_cluster_at_a_control_switch():
+    """u steps from -1 to 1 within [0.5, 0.501] of t_f = 1: half the density sits in that cell."""
+    from torchtraj.ocp.trajectory import Trajectory
+
+    t = np.concatenate([np.linspace(0, 0.5, 51), np.linspace(0.501, 1.0, 50)])
+    u = np.where(t <= 0.5, -1.0, 1.0)[:, None]
+    x = np.stack([t, np.zeros_like(t)], 1)
+    traj = Trajectory(t=t, x=x, u=u, costate=np.zeros_like(x), x_start=x[0], final_time=1.0, cost=1.0,
+                      success=True, status="test", method="trapezoidal")
+    ts, xs, us = traj.sample(41, spacing="control")
+    assert ts[0] == 0.0 and ts[-1] == 1.0 and np.all(np.diff(ts) >= 0)
+    near = np.sum(np.abs(ts - 0.5005) <= 0.001)
+    assert 18 <= near <= 22  # half of the 41 points
+    np.testing.assert_allclose(xs[:, 0], ts)  # states and controls at those times
+    uniform, _, _ = traj.sample(41)
+    np.testing.assert_allclose(uniform, np.linspace(0, 1, 41))
+    with pytest.raises(ConfigError):
+        traj.sample(41, spacing="switches")

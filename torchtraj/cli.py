@@ -58,6 +58,7 @@ class Workbench:
         data_filter: DataFilter | None = None,
         budget: int = 30,
         points_per_trajectory: int = 40,
+        point_spacing: Literal["uniform", "control"] = "uniform",
         max_failures: int | None = None,
         simulation: StrategySimulation | None = None,
     ) -> Path:
@@ -71,7 +72,8 @@ class Workbench:
             strategies: start-state strategies, taking turns in this order.
             data_filter: training-data filter (default: the approximator's own).
             budget: number of successful trajectories.
-            points_per_trajectory: data points per trajectory, evenly spaced in time.
+            points_per_trajectory: data points per trajectory.
+            point_spacing: ``uniform`` in time (the paper) or ``control`` (denser where the control changes).
             max_failures: failed solves tolerated before stopping (default: ``budget``).
             simulation: integrator settings of the simulation and sensitivity strategies.
         """
@@ -87,7 +89,7 @@ class Workbench:
                             solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                             points_per_trajectory=points_per_trajectory, max_failures=max_failures,
                             simulation=simulation, progress=self.progress, logger=self.logger,
-                            seed=self.seed)
+                            seed=self.seed, point_spacing=point_spacing)
         write_run_info(self.run_dir, system, resolved, loop.fingerprint)
         result = loop.run()
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "

@@ -68,7 +68,9 @@ class LearningLoop:
     run's seed, seen by strategies that draw random numbers without a seed of their own
     (scrambled Halton, uniform ball, Latin hypercube).  ``threads`` torch and BLAS threads
     for the run (default 1, so that a run stores the same data whatever the machine's thread
-    setting; ``None`` leaves the process's setting).
+    setting; ``None`` leaves the process's setting).  ``point_spacing``: where along a trajectory
+    its data points lie (``"uniform"`` in time, or ``"control"``: denser where the control
+    changes fast; see :meth:`Trajectory.sample`).
     """
 
     def __init__(self, system: ControlSystem, approximator, strategy: Strategy | list[Strategy],
@@ -77,7 +79,7 @@ class LearningLoop:
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
                  logger: str = "csv", fingerprint: dict | None = None, seed: int = 0,
-                 threads: int | None = 1):
+                 threads: int | None = 1, point_spacing: str = "uniform"):
         if budget < 1:
             raise ConfigError(f"budget must be at least 1, got {budget}")
         if points_per_trajectory < 2:
@@ -93,6 +95,9 @@ class LearningLoop:
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
         self.seed = int(seed)
+        if point_spacing not in ("uniform", "control"):
+            raise ConfigError(f"point_spacing must be 'uniform' or 'control', got {point_spacing!r}")
+        self.point_spacing = point_spacing
         if threads is not None and int(threads) < 1:
             raise ConfigError(f"threads must be at least 1 or None, got {threads}")
         self.threads = None if threads is None else int(threads)
@@ -106,7 +111,7 @@ class LearningLoop:
         The budget is not part of it: a finished run can be continued with a larger one."""
         data = {
             "system": [system_name(self.system), self.system.config()], "problem": self.problem.to_dict(),
-            "solver": self.solver_settings.to_dict(), "points": self.points,
+            "solver": self.solver_settings.to_dict(), "points": self.points, "spacing": self.point_spacing,
             "approximator": [type(self.approximator).__name__, getattr(self.approximator, "config", dict)()],
             "strategy": repr(getattr(self.strategy, "strategies", self.strategy)),
             "filter": repr(self.data_filter), "seed": self.seed, "extra": extra or {},
@@ -217,7 +222,7 @@ class LearningLoop:
                   "filter": "no data (failed solve)", "fit_loss": float("nan"), "fit_time": 0.0}
         t1 = time.perf_counter()
         if traj.success:
-            _, x, u = traj.sample(self.points)
+            _, x, u = traj.sample(self.points, self.point_spacing)
             update = self.approximator.add_data(torch.as_tensor(x), torch.as_tensor(u), self.data_filter)
             record.update(offered=update.filter.n_offered, kept=update.filter.n_kept, filter=update.filter.summary(),
                           fit_loss=float(update.fit.loss))

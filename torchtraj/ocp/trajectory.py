@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from torchtraj.errors import ShapeError
+from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.ocp import interpolation
 
 
@@ -100,9 +100,32 @@ class Trajectory:
         out = interpolation.costate_at(self.t, self.costate, tq)
         return out[0] if scalar else out
 
-    def sample(self, n: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``n`` points evenly spaced in time, end points included: ``t (n,), x (n, n_x), u (n, n_u)``."""
+    def sample(self, n: int = 40, spacing: str = "uniform") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``n`` points, end points included: ``t (n,), x (n, n_x), u (n, n_u)``.
+
+        ``spacing="uniform"``: evenly spaced in time (``specs/method.md``).  ``"control"``: half the
+        density uniform in time, half proportional to how fast the control changes (``|du/dt|``
+        summed over outputs, each scaled by its range along the trajectory), so that bang-bang
+        switches and the ends of constrained arcs get more points.
+        """
         if int(n) < 2:
             raise ShapeError(f"sample needs n >= 2 points, got {n}")
-        t = np.linspace(0.0, self.final_time, int(n))
+        if spacing == "uniform":
+            t = np.linspace(0.0, self.final_time, int(n))
+        elif spacing == "control":
+            t = self._control_spaced_times(int(n))
+        else:
+            raise ConfigError(f"spacing must be 'uniform' or 'control', got {spacing!r}")
         return t, self.state_at(t), self.control_at(t)
+
+    def _control_spaced_times(self, n: int, fine: int = 2000) -> np.ndarray:
+        grid = np.linspace(0.0, self.final_time, fine)
+        u = self.control_at(grid)
+        span = np.ptp(u, axis=0)
+        rate = np.abs(np.diff(u, axis=0)) / np.where(span > 0, span, 1.0)  # (fine - 1, n_u) per cell
+        weight = rate.sum(axis=1)
+        uniform = np.full(fine - 1, 1.0 / (fine - 1))
+        density = uniform if weight.sum() <= 0 else 0.5 * uniform + 0.5 * weight / weight.sum()
+        cdf = np.concatenate([[0.0], np.cumsum(density)])
+        cdf /= cdf[-1]
+        return np.interp(np.linspace(0.0, 1.0, n), cdf, grid)
