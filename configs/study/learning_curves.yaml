@@ -1,0 +1,35 @@
+# Learning curves (the central result of the learning-quality work): success against the number of
+# trajectories for the paper's strategies and the random / quasi-random baselines at equal budget,
+# for the exact GP and the deep ensemble, three seeds each (the Halton sequence is scrambled with
+# the run's seed, so the GP pipeline has a real seed-to-seed spread).  Each run goes to the largest
+# budget once; the policy after each budget is evaluated from the run's per-attempt approximators.
+#   torchtraj testset --config configs/testsets/distance_groups.yaml
+#   torchtraj testset --config configs/testsets/previous_work.yaml
+#   torchtraj study --config configs/study/learning_curves.yaml        (resumable; a larger budget
+#                                                                      list continues the runs)
+#   torchtraj report --config configs/study/learning_curves_report.yaml
+out: results/curves
+base_configs:
+  gp: configs/manutec_r3_gp.yaml
+  ensemble: configs/manutec_r3_ensemble.yaml
+scenarios:
+  full: configs/scenarios/seeded/full.yaml              # adjoint on ||lambda|| (method.md)
+  full_c: configs/scenarios/seeded/full_c.yaml          # adjoint on co-state components
+  halton: configs/scenarios/seeded/halton.yaml
+  uniform_ball: configs/scenarios/seeded/uniform_ball.yaml
+  latin_hypercube: configs/scenarios/seeded/latin_hypercube.yaml
+grid:
+  - {scenarios: [full, full_c, halton, uniform_ball, latin_hypercube], approximators: [gp, ensemble],
+     seeds: [0, 1, 2]}
+budgets: [10, 20, 30, 60, 100]
+evaluations:
+  distance_groups:            # Sec. III-A set, no hand-over: success d < 0.15
+    testset: data/cache/testsets/distance_groups
+    n_plot: 5
+  previous_work_lqr_joints:   # Sec. III-C set with the LQR-PI hand-over (joint exit rule): reached 1e-3
+    testset: data/cache/testsets/previous_work
+    handover: true
+    exit_distance: joints
+    n_plot: 0
+executor: process
+workers: 2
