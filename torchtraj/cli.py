@@ -40,6 +40,7 @@ class Workbench:
     def __init__(self, run_dir: Path = Path("runs/default"), progress: bool = True,
                  logger: Literal["csv", "tensorboard", "none"] = "csv", log_level: str = "INFO"):
         self.run_dir = Path(run_dir)
+        self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
         self.logger = logger
         logging.basicConfig(level=getattr(logging, log_level.upper(), logging.INFO),
@@ -56,6 +57,7 @@ class Workbench:
         data_filter: DataFilter | None = None,
         budget: int = 30,
         points_per_trajectory: int = 40,
+        point_spacing: Literal["uniform", "control"] = "uniform",
         max_failures: int | None = None,
         simulation: StrategySimulation | None = None,
     ) -> Path:
@@ -69,7 +71,8 @@ class Workbench:
             strategies: start-state strategies, taking turns in this order.
             data_filter: training-data filter (default: the approximator's own).
             budget: number of successful trajectories.
-            points_per_trajectory: data points per trajectory, evenly spaced in time.
+            points_per_trajectory: data points per trajectory.
+            point_spacing: ``uniform`` in time (the paper) or ``control`` (denser where the control changes).
             max_failures: failed solves tolerated before stopping (default: ``budget``).
             simulation: integrator settings of the simulation and sensitivity strategies.
         """
@@ -84,7 +87,8 @@ class Workbench:
         loop = LearningLoop(system, model, list(strategies), self.run_dir, problem=resolved,
                             solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                             points_per_trajectory=points_per_trajectory, max_failures=max_failures,
-                            simulation=simulation, progress=self.progress, logger=self.logger)
+                            simulation=simulation, progress=self.progress, logger=self.logger,
+                            seed=self.seed, point_spacing=point_spacing)
         # run.json and config.yaml are written by the loop once the run directory is checked and locked
         loop.run_info = run_info(system, resolved, loop.fingerprint)
         loop.run_files = {"config.yaml": self.config_text.encode()} if getattr(self, "config_text", None) else {}
@@ -177,7 +181,10 @@ class TorchTrajCLI(LightningCLI):
         parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
 
     def instantiate_trainer(self, **kwargs):
-        return Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        bench = Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        seed = self._get(self.config, "seed_everything", default=None)
+        bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
+        return bench
 
     def _run_subcommand(self, subcommand: str) -> None:
         if not self.instantiate_only:

@@ -39,6 +39,7 @@ from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
 from torchtraj.systems import ControlSystem, system_name
+from torchtraj.threads import pinned_threads
 
 log = logging.getLogger("torchtraj.learning")
 
@@ -79,7 +80,13 @@ class LearningLoop:
     ``strategy`` is one strategy or a list (combined with :class:`RoundRobin`).
     ``budget`` successful trajectories; at most ``max_failures`` failed solves (default:
     ``budget``).  ``points_per_trajectory`` data points per trajectory, evenly spaced in
-    time.  ``data_filter`` overrides the approximator's default filter.
+    time.  ``data_filter`` overrides the approximator's default filter.  ``seed`` is the
+    run's seed, seen by strategies that draw random numbers without a seed of their own
+    (scrambled Halton, uniform ball, Latin hypercube).  ``threads`` torch and BLAS threads
+    for the run (default 1, so that a run stores the same data whatever the machine's thread
+    setting; ``None`` leaves the process's setting).  ``point_spacing``: where along a trajectory
+    its data points lie (``"uniform"`` in time, or ``"control"``: denser where the control
+    changes fast; see :meth:`Trajectory.sample`).
     """
 
     def __init__(self, system: ControlSystem, approximator, strategy: Strategy | list[Strategy],
@@ -87,7 +94,8 @@ class LearningLoop:
                  solver: Transcription | None = None, data_filter=None, budget: int = 30,
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
-                 logger: str = "csv", fingerprint: dict | None = None):
+                 logger: str = "csv", fingerprint: dict | None = None, seed: int = 0,
+                 threads: int | None = 1, point_spacing: str = "uniform"):
         _check_count("budget", budget, 1)
         _check_count("points_per_trajectory", points_per_trajectory, 2)
         if max_failures is not None:
@@ -104,6 +112,13 @@ class LearningLoop:
         self.max_failures = int(budget if max_failures is None else max_failures)
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
+        self.seed = int(seed)
+        if point_spacing not in ("uniform", "control"):
+            raise ConfigError(f"point_spacing must be 'uniform' or 'control', got {point_spacing!r}")
+        self.point_spacing = point_spacing
+        if threads is not None and int(threads) < 1:
+            raise ConfigError(f"threads must be at least 1 or None, got {threads}")
+        self.threads = None if threads is None else int(threads)
         self.dir = RunDirectory(run_dir)
         _check_problem(self.system, self.problem)
         _check_simulation(self.simulation)
@@ -118,10 +133,10 @@ class LearningLoop:
         The budget is not part of it: a finished run can be continued with a larger one."""
         data = {
             "system": [system_name(self.system), self.system.config()], "problem": self.problem.to_dict(),
-            "solver": self.solver_settings.to_dict(), "points": self.points,
+            "solver": self.solver_settings.to_dict(), "points": self.points, "spacing": self.point_spacing,
             "approximator": [type(self.approximator).__name__, getattr(self.approximator, "config", dict)()],
             "strategy": repr(getattr(self.strategy, "strategies", self.strategy)),
-            "filter": repr(self.data_filter), "extra": extra or {},
+            "filter": repr(self.data_filter), "seed": self.seed, "extra": extra or {},
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -132,6 +147,7 @@ class LearningLoop:
             x_goal=self.problem.x_goal,
             flow=make_flow(self.system, self.simulation),
             rollout=make_rollout(self.system, self.approximator, self.problem.control_box, self.simulation),
+            seed=self.seed,
         )
 
     def _make_logger(self):
@@ -197,7 +213,7 @@ class LearningLoop:
         another process writes the directory (all before anything is written) and
         :class:`NoSuccessError` if the run ends without a successful trajectory."""
         self._check_existing()  # refuse before the lock file (or anything else) is written
-        with self.dir.lock:
+        with self.dir.lock, pinned_threads(self.threads):
             self.dir.remove_stray_tmp()
             state = self._load_state()
             store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
@@ -206,14 +222,14 @@ class LearningLoop:
                 self.dir.write_info_checked(self.run_info)
             for name, data in self.run_files.items():
                 atomic_write_bytes(self.dir.root / name, data)
-            result = self._run(state, store, trajectories)
+            result = self._iterate(state, store, trajectories)
         if result.successes == 0:
             raise NoSuccessError(f"{self.dir.root}: no successful trajectory in {result.attempts} attempt(s) "
                                  f"({result.stopped_because}); see {self.dir.log} for the solver status of each",
                                  result)
         return result
 
-    def _run(self, state: dict, store: TrajectoryStore, trajectories: dict) -> LoopResult:
+    def _iterate(self, state: dict, store: TrajectoryStore, trajectories: dict) -> LoopResult:
         solver = self.solver_settings.build(self.system, self.problem)
         ctx = self._context()
         logger = self._make_logger()
@@ -266,7 +282,7 @@ class LearningLoop:
                   "filter": "no data (failed solve)", "fit_loss": float("nan"), "fit_time": 0.0}
         t1 = time.perf_counter()
         if traj.success:
-            _, x, u = traj.sample(self.points)
+            _, x, u = traj.sample(self.points, self.point_spacing)
             update = self.approximator.add_data(torch.as_tensor(x), torch.as_tensor(u), self.data_filter)
             record.update(offered=update.filter.n_offered, kept=update.filter.n_kept, filter=update.filter.summary(),
                           fit_loss=float(update.fit.loss))
