@@ -65,27 +65,28 @@ def test_forged_approximator_file_is_refused_and_its_code_does_not_run(tmp_path)
     assert not marker.exists()
 
 
-def _load_in_subprocess(path: Path, env_extra: dict | None = None) -> subprocess.CompletedProcess:
-    """Load ``path`` in a fresh interpreter; prints IMPORTED if the module ``this`` got imported."""
-    script = (f"import sys\nfrom approximators import Approximator\n"
-              f"try:\n    Approximator.load({str(path)!r})\nexcept Exception as exc:\n"
-              f"    print(type(exc).__name__, exc)\nprint('IMPORTED' if 'this' in sys.modules else 'NOT IMPORTED')\n")
-    env = {**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", str(ROOT)), **(env_extra or {})}
+def _load_in_subprocess(paths: list[Path]) -> subprocess.CompletedProcess:
+    """Load each of ``paths`` in one fresh interpreter; prints IMPORTED if the module ``this`` got imported."""
+    script = (f"import sys\nfrom approximators import Approximator\nfor path in {[str(p) for p in paths]!r}:\n"
+              f"    try:\n        Approximator.load(path)\n    except Exception as exc:\n"
+              f"        print(type(exc).__name__, exc)\n"
+              f"print('IMPORTED' if 'this' in sys.modules else 'NOT IMPORTED')\n")
+    env = {**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", str(ROOT))}
     return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
 
 
-@pytest.mark.parametrize("where", ["class_path", "data_filter"])
-def test_stored_class_path_is_checked_before_it_is_imported(tmp_path, where):
-    # a version-1 state (no checksum) so that the class path is the only thing wrong with it
+def test_stored_class_paths_are_checked_before_they_are_imported(tmp_path):
+    # version-1 states (no checksum) so that the class path is the only thing wrong with them
     state = {**_fitted_gp().state_dict(), "version": 1}
-    if where == "class_path":
-        state["class_path"] = "this.Nope"
-    else:
-        state["config"] = {**state["config"], "data_filter": {"class_path": "this.Nope", "init_args": {}}}
-    torch.save(state, tmp_path / "approximator.pt")
-    out = _load_in_subprocess(tmp_path / "approximator.pt")
-    assert "StoreError" in out.stdout and "this.Nope" in out.stdout and "not allowed" in out.stdout, out.stdout
-    assert "NOT IMPORTED" in out.stdout and "Beautiful is better than ugly" not in out.stdout
+    torch.save({**state, "class_path": "this.Nope"}, tmp_path / "approximator.pt")
+    nope_filter = {"class_path": "this.Nope", "init_args": {}}
+    torch.save({**state, "config": {**state["config"], "data_filter": nope_filter}}, tmp_path / "filter.pt")
+    out = _load_in_subprocess([tmp_path / "approximator.pt", tmp_path / "filter.pt"]).stdout
+    lines = out.splitlines()
+    assert len(lines) == 3, out
+    for line, name in zip(lines, ("approximator.pt", "filter.pt")):
+        assert line.startswith("StoreError") and name in line and "'this.Nope' is not allowed" in line, line
+    assert lines[2] == "NOT IMPORTED" and "Beautiful is better than ugly" not in out
 
 
 class _MyGP(ExactGP):
