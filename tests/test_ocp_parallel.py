@@ -21,7 +21,7 @@ def solver():
 
 @pytest.fixture(scope="module")
 def serial(solver):
-    return solver.solve_many(STARTS, executor="serial")
+    return solve_many(solver, STARTS, executor="serial")
 
 
 def _same(a, b):
@@ -43,7 +43,7 @@ def test_serial_results_match_single_solves(solver, serial):
 @pytest.fixture(scope="module")
 def pooled(solver):
     seen = []
-    results = solver.solve_many(STARTS, executor="process", workers=2, on_result=lambda i, t: seen.append(i))
+    results = solve_many(solver, STARTS, executor="process", workers=2, on_result=lambda i, t: seen.append(i))
     assert sorted(seen) == list(range(len(STARTS)))
     return results
 
@@ -82,10 +82,10 @@ def test_a_worker_failure_is_that_items_failure(solver, serial, monkeypatch):
 
 def test_bad_batches_raise(solver):
     with pytest.raises(ShapeError, match="starts"):
-        solver.solve_many(np.zeros((3, 5)), executor="serial")
+        solve_many(solver, np.zeros((3, 5)), executor="serial")
     with pytest.raises(ConfigError, match="executor"):
-        solver.solve_many(STARTS, executor="dask")
-    assert solver.solve_many(np.zeros((0, 2)), executor="serial") == []
+        solve_many(solver, STARTS, executor="dask")
+    assert solve_many(solver, np.zeros((0, 2)), executor="serial") == []
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None,

@@ -31,6 +31,7 @@ from torchtraj.learning.loop import LearningLoop
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
 from torchtraj.problem import PointToPointProblem
+from torchtraj.runtime import configure_threads
 from torchtraj.strategies import Strategy
 from torchtraj.systems import ControlSystem, system_name
 
@@ -187,7 +188,9 @@ class TorchTrajCLI(LightningCLI):
 
 
 def main(args=None) -> None:
-    """Console entry point ``torchtraj``."""
+    """The command line (the console script is :func:`torchtraj.console.main`, which applies the
+    thread settings before torch loads)."""
+    configure_threads()
     TorchTrajCLI(args=args)
 
 

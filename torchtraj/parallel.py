@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -27,6 +28,7 @@ from typing import Any, Protocol, Union
 from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError
+from torchtraj.runtime import configure_threads
 
 Task = Callable[..., Any]
 ResultCallback = Callable[[int, Any], None]
@@ -85,9 +87,14 @@ class SerialExecutor:
 _WORKER_STATE: Any = None
 
 
-def _init_process(init: Callable | None, init_args: tuple) -> None:
+def _init_process(payload: bytes) -> None:
+    """Worker initialiser: thread settings first, then ``init(*init_args)``.
+
+    ``init`` and ``init_args`` arrive pickled, so that unpickling them (which may import torch)
+    happens after :func:`~torchtraj.runtime.configure_threads` has set the OpenMP variables."""
     global _WORKER_STATE
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    configure_threads(num_threads=1)
+    init, init_args = pickle.loads(payload)
     _WORKER_STATE = init(*init_args) if init is not None else None
 
 
@@ -108,8 +115,9 @@ class ProcessExecutor:
         self.start_method = start_method
 
     def _pool(self, workers: int, init, init_args) -> ProcessPoolExecutor:
+        payload = pickle.dumps((init, tuple(init_args)))
         return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(self.start_method),
-                                   initializer=_init_process, initargs=(init, tuple(init_args)))
+                                   initializer=_init_process, initargs=(payload,))
 
     def map(self, task, items, on_result, *, init=None, init_args=(), on_failure=default_failure):
         items = list(items)
@@ -148,6 +156,7 @@ class ProcessExecutor:
 
 class _RayWorker:
     def __init__(self, init: Callable | None, init_args: tuple):
+        configure_threads(num_threads=1)
         self.state = init(*init_args) if init is not None else None
         self.has_state = init is not None
 

@@ -1,4 +1,5 @@
-"""The paper's figures (matplotlib, Agg backend) from per-trajectory tables.
+"""The paper's figures (matplotlib ``Figure`` objects, no pyplot state, no backend switch) from
+per-trajectory tables.
 
 - :func:`plot_fig2`: successes per distance group (bars) and box plots of eqs. 13-15
   per group (whiskers at 1.5 IQR, outliers as circles), one colour per policy;
@@ -12,14 +13,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+import pandas as pd
+import torch
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import torch  # noqa: E402
-
-from torchtraj.errors import StoreError  # noqa: E402
+from torchtraj.errors import StoreError
 
 __all__ = ["compare_runs", "plot_fig2", "plot_fig3", "plot_joint_space", "plot_tip_path"]
 
@@ -27,7 +26,7 @@ _BOX = {"whis": 1.5, "showfliers": True, "flierprops": {"marker": "o", "markerfa
 
 
 def _colours(n: int):
-    return [plt.get_cmap("tab10")(i % 10) for i in range(n)]
+    return [matplotlib.colormaps["tab10"](i % 10) for i in range(n)]
 
 
 def _group_order(tables: dict[str, pd.DataFrame]) -> list[str]:
@@ -60,7 +59,8 @@ def plot_fig2(tables: dict[str, pd.DataFrame], path: Path | str) -> Path:
     """Fig. 2: successes per distance group (bars) and box plots of eqs. 13, 14, 15 per group."""
     groups = _group_order(tables)
     labels, colours = list(tables), _colours(len(tables))
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.5))
+    fig = Figure(figsize=(18, 4.5))
+    axes = fig.subplots(1, 4)
     width = 0.8 / len(labels)
     for j, (label, table) in enumerate(tables.items()):
         counts = [int(table.loc[table["group"].astype(str) == g, "success"].sum()) for g in groups]
@@ -82,7 +82,6 @@ def plot_fig2(tables: dict[str, pd.DataFrame], path: Path | str) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -90,7 +89,8 @@ def plot_fig3(tables: dict[str, pd.DataFrame], path: Path | str) -> Path:
     """Fig. 3: closest distance to the goal, Lagrange-cost ratio and end time, one box per policy."""
     labels = list(tables)
     colours = _colours(len(labels))
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
+    fig = Figure(figsize=(14, 4.5))
+    axes = fig.subplots(1, 3)
     for ax, column, title, log in ((axes[0], "final_distance", "closest distance to the goal", True),
                                    (axes[1], "cost_ratio", "Lagrange cost, simulated / optimal", False),
                                    (axes[2], "end_time", "end time in simulation [s]", False)):
@@ -111,7 +111,6 @@ def plot_fig3(tables: dict[str, pd.DataFrame], path: Path | str) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -121,7 +120,8 @@ def plot_joint_space(rollouts: list[dict], system, path: Path | str) -> Path:
     names = getattr(system, "state_names", [f"x{i}" for i in range(n_x)])
     cols = 3 if n_x % 3 == 0 else 2
     rows = int(np.ceil(n_x / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3 * rows), squeeze=False)
+    fig = Figure(figsize=(4.5 * cols, 3 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     colours = _colours(len(rollouts))
     for k, ro in enumerate(rollouts):
         for i in range(n_x):
@@ -138,13 +138,12 @@ def plot_joint_space(rollouts: list[dict], system, path: Path | str) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
 def plot_tip_path(rollouts: list[dict], system, path: Path | str) -> Path:
     """Cartesian tip paths through the kinematic chain (``system.end_effector``), 3-D."""
-    fig = plt.figure(figsize=(7, 6))
+    fig = Figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     colours = _colours(len(rollouts))
     for k, ro in enumerate(rollouts):
@@ -163,7 +162,6 @@ def plot_tip_path(rollouts: list[dict], system, path: Path | str) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 

@@ -3,7 +3,7 @@
     from torchtraj.ocp import DirectCollocation
     solver = DirectCollocation(robot, robot.point_to_point(), method="hermite_simpson", intervals=50)
     traj = solver.solve(robot.x0)
-    trajs = solver.solve_many(starts, executor="process")   # or solve_many(solver.spec(), starts)
+    trajs = solve_many(solver, starts, executor="process")  # or solve_many(solver.spec(), starts)
 """
 
 from torchtraj.ocp.collocation import DirectCollocation, SolverSpec

@@ -243,11 +243,3 @@ class DirectCollocation:
             degree=self.degree, lagrange_cost=float(cost - mayer[0]),
             solver_state={"w": w, "lam_x": lam_x, "lam_g": lam_g},
         )
-
-    def solve_many(self, starts, executor: str = "process", workers: int | None = None,
-                   progress: bool = False, on_result=None) -> list[Trajectory]:
-        """Solve from each row of ``starts (B, n_x)``; see :func:`torchtraj.ocp.parallel.solve_many`."""
-        from torchtraj.ocp.parallel import solve_many
-
-        return solve_many(self.spec(), starts, executor=executor, workers=workers, progress=progress,
-                          on_result=on_result, local_solver=self)

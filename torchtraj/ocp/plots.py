@@ -13,10 +13,7 @@ def plot_trajectory(traj: Trajectory, path: str | Path | None = None, state_name
                     control_names=None, n: int = 400):
     """Three panels (states, controls, co-states) of ``traj``, interpolated on ``n`` times;
     grid points are marked.  Saves to ``path`` when given; returns the figure."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # the caller's backend (a notebook's inline one, Agg headless)
 
     t = np.linspace(0.0, traj.final_time, n)
     state_names = state_names or [f"x{i}" for i in range(traj.n_x)]
