@@ -24,3 +24,5 @@ strategies:
   - class_path: torchtraj.strategies.HaltonStrategy
     init_args: {mu: 0.3}
 budget: 30
+# the paper's hand-over weights and radii, recorded in run.json for evaluations with hand-over
+handover: configs/handover/manutec_r3_paper.yaml

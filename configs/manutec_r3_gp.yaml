@@ -28,3 +28,5 @@ strategies:   # take turns in this order (method.md defaults: mu 0.1, Halton mu 
     init_args: {mu: 0.3}
 budget: 30
 points_per_trajectory: 40
+# the paper's hand-over weights and radii, recorded in run.json for evaluations with hand-over
+handover: configs/handover/manutec_r3_paper.yaml

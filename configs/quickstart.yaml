@@ -19,3 +19,5 @@ strategies:
   - class_path: torchtraj.strategies.SimulationStrategy
   - class_path: torchtraj.strategies.HaltonStrategy
 budget: 8
+# the paper's hand-over weights and radii, recorded in run.json for evaluations with hand-over
+handover: configs/handover/manutec_r3_paper.yaml

@@ -20,6 +20,8 @@ def subcommand_for(path: Path) -> list[str]:
         return ["report" if path.stem.endswith("_report") else "study", "--config", str(path)]
     if "scenarios" in path.parts:
         return ["fit", "--config", str(BASE), "--config", str(path)]
+    if folder == "handover":  # hand-over settings, named by a fit config
+        return ["fit", "--config", str(BASE), "--handover", str(path)]
     if folder in ("testsets", "evaluate"):
         return [{"testsets": "testset", "evaluate": "evaluate"}[folder], "--config", str(path)]
     return ["fit", "--config", str(path)]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -17,9 +18,11 @@ from torchtraj.errors import ConfigError, StoreError
 from torchtraj.evaluation import ReferenceCase, compare_runs, evaluate, evaluate_cases, load_testset, resolve_policy
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.ocp.trajectory import Trajectory
-from torchtraj.simulation import LearnedPolicy, LinearFeedback, SwitchedPolicy, simulate
+from torchtraj.simulation import Handover, LearnedPolicy, LinearFeedback, SwitchedPolicy, simulate
 from torchtraj.systems import DoubleIntegrator, ManutecR3, ops
 from torchtraj.systems.manutec_r3 import GEAR
+
+PAPER_HANDOVER = Handover.from_dict(Path(__file__).resolve().parents[1] / "configs/handover/manutec_r3_paper.yaml")
 
 K_DI = np.array([[1.0, 2.0]])  # u = -(p + 2 v): double pole at -1, |u| <= 0.8 from the starts below
 A_DI = np.array([[0.0, 1.0], [-1.0, -2.0]])
@@ -146,7 +149,7 @@ def test_handover_on_the_manutec_r3(tmp_path):
     system = ManutecR3()
     approx = _GravityPD(system)
     cases = _near_goal_cases(system, LearnedPolicy(approx, system.control_box))
-    policy = resolve_policy(approx, system, handover=True)
+    policy = resolve_policy(approx, system, handover=True, handover_settings=PAPER_HANDOVER)
     assert isinstance(policy, SwitchedPolicy) and isinstance(policy.learned, LearnedPolicy)
     opts = {"handover": True, "rtol": 1e-6, "atol": 1e-7, "n_grid": 201, "progress": False}
     table, _ = evaluate_cases(policy, cases, system, **opts)
@@ -157,7 +160,7 @@ def test_handover_on_the_manutec_r3(tmp_path):
     assert table["time_to_goal"][1] > table["handover_time"][1] and table["time_to_goal"][1] < 10.0
     assert table["event_time"][0] - table["handover_time"][0] < 0.2
     # measuring the exit by the joint distance keeps row 0 in the PI region until the goal
-    policy = resolve_policy(approx, system, handover=True, exit_distance="joints")
+    policy = resolve_policy(approx, system, handover=True, handover_settings=PAPER_HANDOVER, exit_distance="joints")
     table, rollouts = evaluate_cases(policy, cases, system, keep_rollouts=2, **opts)
     assert list(table["event"]) == ["reached_goal"] * 2
     from torchtraj.evaluation import plots
@@ -176,7 +179,7 @@ def test_optimal_manutec_r3_references(tmp_path):
         traj = solver.solve(system.x0 + np.array(dx))
         assert traj.success
         store.write(f"ref-{i}", traj, meta={"group": "d0.05", "distance": 0.05})
-    summary = evaluate(_GravityPD(system), tmp_path / "testset", tmp_path / "eval", rtol=1e-6, atol=1e-7,
+    summary = evaluate(_GravityPD(system), tmp_path / "testset", tmp_path / "eval", system=system, rtol=1e-6, atol=1e-7,
                        n_grid=301, n_plot=2, progress=False)
     table = pd.read_csv(tmp_path / "eval" / "per_trajectory.csv")
     refs = store.load_all()

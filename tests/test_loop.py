@@ -50,10 +50,7 @@ def test_failed_solve_is_logged_adds_no_data_and_the_loop_moves_on(tmp_path):
 def test_run_directory_holds_everything_and_the_policy_loads(tmp_path):
     run = tmp_path / "run"
     loop = tiny_loop(run, [AdjointStrategy(), SimulationStrategy(), HaltonStrategy()], budget=3)
-    from torchtraj.cli import write_run_info
-
-    write_run_info(run, loop.system, loop.problem, loop.fingerprint)
-    result = loop.run()
+    result = loop.run()  # a run started from Python writes its run.json itself
     assert result.successes == 3
     for name in ("checkpoint.pt", "approximator.pt", "log.csv", "run.json", "trajectories/manifest.json"):
         assert (run / name).exists(), name

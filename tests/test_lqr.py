@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 from scipy.integrate import simpson
 
 from torchtraj.errors import ConfigError, ShapeError
-from torchtraj.simulation import LinearFeedback, LQRPIController, design_lqr_pi, simulate
-from torchtraj.systems import DoubleIntegrator, ManutecR3
+from torchtraj.simulation import Handover, LinearFeedback, LQRPIController, design_lqr_pi, simulate
+from torchtraj.systems import CartPole, DoubleIntegrator, ManutecR3, Pendulum
+
+#: the paper's Manutec r3 hand-over weights live in the configuration
+PAPER_HANDOVER = Handover.from_dict(Path(__file__).resolve().parents[1] / "configs/handover/manutec_r3_paper.yaml")
+PAPER_WEIGHTS = {"Q_x": PAPER_HANDOVER.Q_x, "Q_u": PAPER_HANDOVER.Q_u, "Q_i": PAPER_HANDOVER.Q_i}
 
 F64 = torch.float64
 
@@ -47,7 +53,7 @@ def test_design_is_the_riccati_optimum_on_the_double_integrator():
 
 def test_manutec_r3_closed_loop_linearisation_is_stable():
     system = ManutecR3()
-    pi = design_lqr_pi(system)
+    pi = design_lqr_pi(system, **PAPER_WEIGHTS)
     d = pi.design
     assert d.care_residual() < 1e-8
     assert np.all(d.eigenvalues.real < 0)
@@ -74,7 +80,7 @@ def _near_goal_states(system, radii, seed=0):
 
 def test_pi_controller_brings_the_manutec_r3_to_the_goal():
     system = ManutecR3()
-    pi = design_lqr_pi(system)
+    pi = design_lqr_pi(system, **PAPER_WEIGHTS)
     x0 = torch.tensor(_near_goal_states(system, [0.05, 0.07, 0.1, 0.1]))
     res = simulate(system, pi, x0, 20.0, goal=system.x_goal, reach_tol=1e-3)
     assert res.event == ["reached_goal"] * 4
@@ -85,7 +91,7 @@ def test_pi_controller_brings_the_manutec_r3_to_the_goal():
 def test_integral_action_removes_the_offset_of_a_wrong_load():
     """Designed for no load, run with a 3 kg load: PI reaches 1e-3, the P part alone does not."""
     design_sys, plant = ManutecR3(), ManutecR3(load_mass=3.0)
-    pi = design_lqr_pi(design_sys)
+    pi = design_lqr_pi(design_sys, **PAPER_WEIGHTS)
     x0 = torch.tensor(_near_goal_states(plant, [0.08], seed=1))
     res = simulate(plant, pi, x0, 25.0, goal=plant.x_goal)
     assert res.event == ["reached_goal"]
@@ -98,7 +104,8 @@ def test_integral_action_removes_the_offset_of_a_wrong_load():
 def test_design_rejects_bad_input():
     system = ManutecR3()
     with pytest.raises(ShapeError, match="Q_i"):
-        design_lqr_pi(system, Q_i=(10.0, 4500.0, 800.0, 0.0, 0.0, 0.0))  # six integrals: see the spec
+        # six integrals: see the spec
+        design_lqr_pi(system, Q_x=PAPER_WEIGHTS["Q_x"], Q_i=(10.0, 4500.0, 800.0, 0.0, 0.0, 0.0))
     with pytest.raises(ShapeError, match="x_goal"):
         design_lqr_pi(system, x_goal=[1.0, 2.0], u_goal=[0.0, 0.0, 0.0])
     with pytest.raises(ConfigError, match="joint_indices"):
@@ -106,3 +113,39 @@ def test_design_rejects_bad_input():
     with pytest.raises(ConfigError, match="stabilising"):
         # integrating all six errors with three inputs is not stabilisable
         design_lqr_pi(system, Q_i=np.ones(6), joint_indices=range(6))
+
+
+@pytest.mark.parametrize("system", [DoubleIntegrator(), Pendulum(), ManutecR3()],
+                         ids=lambda s: type(s).__name__)
+def test_default_design_scales_to_the_system_and_stabilises_it(system):
+    """No weights given: Bryson's rule from the system's boxes, integrals on its declared positions."""
+    pi = design_lqr_pi(system)
+    d = pi.design
+    assert pi.joint_indices == system.position_indices
+    assert d.care_residual() < 1e-6 * max(1.0, float(np.abs(d.P).max()))
+    assert np.all(d.eigenvalues.real < 0)
+    half_x = (system.state_box.upper - system.state_box.lower) / 2
+    half_u = (system.control_box.upper - system.control_box.lower) / 2
+    n_x = system.n_x
+    assert np.allclose(np.diag(d.Q_aug)[:n_x], 1 / half_x**2)
+    assert np.allclose(np.diag(d.Q_aug)[n_x:], 1 / half_x[list(system.position_indices)] ** 2)
+    assert np.allclose(np.diag(d.R), 1 / half_u**2)
+
+
+def test_a_system_without_declared_positions_is_told_what_to_declare():
+    class Bare(DoubleIntegrator):
+        position_indices = None
+
+    with pytest.raises(ConfigError, match="position_indices"):
+        design_lqr_pi(Bare())
+    assert design_lqr_pi(Bare(), joint_indices=(0,)).joint_indices == (0,)
+
+    class Mismatched(DoubleIntegrator):
+        velocity_indices = (0,)
+
+    with pytest.raises(ConfigError, match="velocity_indices"):
+        design_lqr_pi(Mismatched())
+    # underactuated: integrating both positions of the cart-pole with one force is not stabilisable
+    with pytest.raises(ConfigError, match="choose joint_indices"):
+        design_lqr_pi(CartPole())
+    assert np.all(design_lqr_pi(CartPole(), joint_indices=(0,)).design.eigenvalues.real < 0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from torchtraj.errors import ConfigError, NonFiniteError, ShapeError
 from torchtraj.simulation import (
     CallablePolicy,
     ConstantControl,
+    Handover,
     LinearFeedback,
     LQRPIController,
     SwitchedPolicy,
@@ -22,6 +24,10 @@ from torchtraj.simulation import (
     simulate,
 )
 from torchtraj.systems import DoubleIntegrator, ManutecR3, Pendulum
+
+#: the paper's Manutec r3 hand-over weights live in the configuration
+PAPER_HANDOVER = Handover.from_dict(Path(__file__).resolve().parents[1] / "configs/handover/manutec_r3_paper.yaml")
+PAPER_WEIGHTS = {"Q_x": PAPER_HANDOVER.Q_x, "Q_u": PAPER_HANDOVER.Q_u, "Q_i": PAPER_HANDOVER.Q_i}
 
 F64 = torch.float64
 
@@ -68,7 +74,7 @@ def _scipy_pi_rollout(system, pi, x0, grid, t_final, with_cost):
 
 def test_agrees_with_scipy_rk45_on_manutec_r3():
     system = ManutecR3()
-    pi = design_lqr_pi(system)
+    pi = design_lqr_pi(system, **PAPER_WEIGHTS)
     problem = system.point_to_point()
     rng = np.random.default_rng(3)
     d = rng.normal(size=(3, 6))

@@ -7,8 +7,7 @@ a library user who runs many processes side by side calls it first thing (before
 """
 
 from torchtraj import errors
-
-__version__ = "0.1.0"
+from torchtraj.version import __version__
 
 __all__ = ["PointToPointProblem", "__version__", "errors", "load_policy"]
 

@@ -9,7 +9,9 @@
     torchtraj fit --config ... --print_config                   # the full resolved config
 
 Each subcommand is a method of :class:`Workbench` (LightningCLI's "trainer" slot);
-its arguments, and the ``trainer`` and ``model`` groups, form the config.  The
+its arguments, and the ``trainer`` and ``model`` groups, form the config.  The methods only
+parse: the work is done by :mod:`torchtraj.experiment` (``fit``), the test-set generation,
+the evaluation, the study and the report.  The
 approximator (``model``), system, transcription (``solver``), strategies, filter and
 executor are chosen with ``class_path``/``init_args``; unknown keys and wrong types
 fail before any work starts.
@@ -25,15 +27,13 @@ from typing import Literal
 from lightning.pytorch.cli import LightningCLI
 
 from approximators import Approximator, DataFilter
-from torchtraj.errors import ConfigError
 from torchtraj.io import atomic_write_bytes
-from torchtraj.learning.loop import LearningLoop
 from torchtraj.learning.rundir import RunDirectory
-from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
-from torchtraj.problem import PointToPointProblem
+from torchtraj.learning.settings import StrategySimulation, Transcription
 from torchtraj.runtime import configure_threads
+from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Strategy
-from torchtraj.systems import ControlSystem, system_name
+from torchtraj.systems import ControlSystem
 
 
 class Workbench:
@@ -60,6 +60,7 @@ class Workbench:
         points_per_trajectory: int = 40,
         max_failures: int | None = None,
         simulation: StrategySimulation | None = None,
+        handover: Handover | str | None = None,
     ) -> Path:
         """Run the learning loop (paper Fig. 1) into ``trainer.run_dir``; resumes an interrupted run.
 
@@ -74,21 +75,18 @@ class Workbench:
             points_per_trajectory: data points per trajectory, evenly spaced in time.
             max_failures: failed solves tolerated before stopping (default: ``budget``).
             simulation: integrator settings of the simulation and sensitivity strategies.
+            handover: the hand-over settings evaluations of this run use (a mapping or a YAML file,
+                e.g. ``configs/handover/manutec_r3_paper.yaml``; default: scaled to the system).
+
+        Arguments: those of :func:`torchtraj.experiment.fit` (``model`` is its ``approximator``).
         """
-        if model is None:
-            raise ConfigError("fit needs an approximator: set model.class_path (e.g. approximators.ExactGP)")
-        if system is None:
-            raise ConfigError("fit needs a system: set system.class_path (e.g. torchtraj.systems.ManutecR3)")
-        if not strategies:
-            raise ConfigError("fit needs at least one entry in strategies")
-        base = system.point_to_point()
-        resolved = base if not problem else PointToPointProblem.from_dict(problem, base=base)
-        loop = LearningLoop(system, model, list(strategies), self.run_dir, problem=resolved,
-                            solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
-                            points_per_trajectory=points_per_trajectory, max_failures=max_failures,
-                            simulation=simulation, progress=self.progress, logger=self.logger)
-        write_run_info(self.run_dir, system, resolved, loop.fingerprint)
-        result = loop.run()
+        from torchtraj import experiment
+
+        result = experiment.fit(system, model, strategies or [], self.run_dir, problem=problem, solver=solver,
+                                data_filter=data_filter, budget=budget,
+                                points_per_trajectory=points_per_trajectory, max_failures=max_failures,
+                                simulation=simulation, handover=handover, progress=self.progress,
+                                logger=self.logger)
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
               f"({result.stopped_because}); run directory: {result.run_dir}")
         return result.run_dir
@@ -143,13 +141,6 @@ class Workbench:
         path = write_report(**kwargs)
         print(f"report written to {path}")
         return path
-
-
-def write_run_info(run_dir: Path, system: ControlSystem, problem: PointToPointProblem, fingerprint: str) -> None:
-    """``run.json``: the system and problem a run learned for (what :func:`load_policy` needs)."""
-    info = {"system": system_name(system), "system_config": system.config(), "problem": problem.to_dict(),
-            "fingerprint": fingerprint}
-    atomic_write_bytes(RunDirectory(run_dir).root / "run.json", json.dumps(info, indent=1).encode())
 
 
 class TorchTrajCLI(LightningCLI):

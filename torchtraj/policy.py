@@ -3,59 +3,105 @@
     policy = torchtraj.load_policy("runs/manutec_r3_gp")
     u = policy(x)                                  # (B, n_x) -> (B, n_u), approximator mean, clipped
     closed_loop = policy.closed_loop(handover=True)  # a simulation Policy with the LQR-PI hand-over
+
+The system, the problem and the hand-over settings come from the run's ``run.json``; each can
+be overridden explicitly (``load_policy(run, system=..., problem={...}, handover={...})``).  An
+override that contradicts the run (another system, other dimensions) is a :class:`ConfigError`.
 """
 
 from __future__ import annotations
 
-import json
+import logging
 from pathlib import Path
 
 import torch
 
 from approximators import Approximator
-from torchtraj.errors import StoreError
+from torchtraj.errors import ConfigError
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.problem import PointToPointProblem
-from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi
-from torchtraj.systems import ControlSystem, make_system
+from torchtraj.simulation import Handover, LearnedPolicy, Policy
+from torchtraj.systems import ControlSystem, as_system, system_path
 from torchtraj.validation import as_tensor, check_matrix
+
+log = logging.getLogger("torchtraj.policy")
 
 
 class TrainedPolicy:
     """A learned state feedback: ``u = clip(mean(x))`` for ``x (B, n_x)`` -> ``(B, n_u)``.
 
     ``system`` and ``problem`` are the ones the run learned for; ``approximator`` gives
-    access to the posterior (variances) as well.
+    access to the posterior (variances) as well; ``handover`` the run's hand-over settings.
     """
 
-    def __init__(self, approximator: Approximator, system: ControlSystem, problem: PointToPointProblem):
+    def __init__(self, approximator: Approximator, system: ControlSystem, problem: PointToPointProblem,
+                 handover: Handover | dict | None = None):
         self.approximator, self.system, self.problem = approximator, system, problem
+        self.handover = Handover.from_dict(handover)
 
     def __call__(self, x) -> torch.Tensor:
         x = as_tensor(x, "x")
         check_matrix(x, self.system.n_x, "x")
         with torch.no_grad():
-            return self.problem.control_box.clip(self.approximator.predict_mean(x))
+            u = self.approximator.predict_mean(x)
+        u = torch.as_tensor(u).to(device=x.device, dtype=torch.result_type(x, u))
+        return self.problem.control_box.clip(u)
 
-    def closed_loop(self, handover: bool = False, c_in: float = 0.15, c_out: float = 0.6, **lqr) -> Policy:
-        """The policy for :func:`torchtraj.simulation.simulate`; with ``handover`` the paper's
-        switch to the LQR-designed PI controller near the goal (``lqr``: weights for
-        :func:`~torchtraj.simulation.design_lqr_pi`)."""
+    def closed_loop(self, handover: bool = False, **settings) -> Policy:
+        """The policy for :func:`torchtraj.simulation.simulate`: the clipped approximator mean, and with
+        ``handover`` the paper's switch to the LQR-designed PI controller near the goal.
+
+        ``settings`` override the run's hand-over settings (:class:`~torchtraj.simulation.Handover`:
+        ``Q_x``, ``Q_u``, ``Q_i``, ``c_in``, ``c_out``, ``exit_distance``, ``on_exit``,
+        ``joint_indices``); the controller is designed at the problem's goal."""
         learned = LearnedPolicy(self.approximator, self.problem.control_box)
         if not handover:
+            if settings:
+                raise ConfigError(f"hand-over settings {sorted(settings)} given without handover=True")
             return learned
-        pi = design_lqr_pi(self.system, self.problem.x_goal, self.problem.u_goal, **lqr)
-        return SwitchedPolicy(learned, pi, c_in=c_in, c_out=c_out)
+        return self.handover.replace(**settings).build(self.system, learned, self.problem.x_goal,
+                                                       self.problem.u_goal)
 
 
-def load_policy(run_dir: str | Path, attempt: int | None = None) -> TrainedPolicy:
-    """The policy a run learned: after its last iteration, or after ``attempt`` (0-based)."""
+def _resolve_system(recorded: ControlSystem, override) -> ControlSystem:
+    if override is None:
+        return recorded
+    system = as_system(override)
+    if type(system) is not type(recorded) or (system.n_x, system.n_u) != (recorded.n_x, recorded.n_u):
+        raise ConfigError(f"the run learned for {system_path(recorded)}; the system override "
+                          f"{system_path(system)} contradicts it")
+    if system.config() != recorded.config():
+        log.info("system override: %r instead of the run's %r", system, recorded)
+    return system
+
+
+def _resolve_problem(recorded: PointToPointProblem, override) -> PointToPointProblem:
+    if override is None:
+        return recorded
+    problem = override if isinstance(override, PointToPointProblem) else \
+        PointToPointProblem.from_dict(dict(override), base=recorded)
+    if (problem.n_x, problem.n_u) != (recorded.n_x, recorded.n_u):
+        raise ConfigError(f"the problem override has n_x={problem.n_x}, n_u={problem.n_u} but the run learned "
+                          f"n_x={recorded.n_x}, n_u={recorded.n_u}")
+    return problem
+
+
+def load_policy(run_dir: str | Path, attempt: int | None = None, *, system=None, problem=None,
+                handover: Handover | dict | None = None) -> TrainedPolicy:
+    """The policy a run learned: after its last iteration, or after ``attempt`` (0-based).
+
+    ``system`` (an instance, alias, class path or ``{class_path, init_args}``) must be the run's system
+    class (other constructor arguments are allowed, e.g. another load); ``problem`` (a problem or a dict
+    of overrides of the run's) must keep its dimensions; ``handover`` overrides hand-over settings.
+    """
     run = RunDirectory(run_dir)
-    info_path = run.root / "run.json"
-    if not info_path.is_file():
-        raise StoreError(f"{info_path}: not a torchtraj run directory (no run.json)")
-    info = json.loads(info_path.read_text())
-    system = make_system(info["system"], **info["system_config"])
-    problem = PointToPointProblem.from_dict(info["problem"])
+    info = run.read_info()
+    resolved_system = _resolve_system(info.build_system(), system)
+    resolved_problem = _resolve_problem(info.build_problem(), problem)
+    settings = info.build_handover()
+    if isinstance(handover, Handover):
+        settings = handover
+    elif handover is not None:
+        settings = settings.replace(**dict(handover))
     path = run.latest_approximator if attempt is None else run.approximator_at(attempt)
-    return TrainedPolicy(Approximator.load(path), system, problem)
+    return TrainedPolicy(Approximator.load(path), resolved_system, resolved_problem, settings)

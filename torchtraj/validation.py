@@ -116,3 +116,16 @@ def import_subclass(class_path: str, base: type, error: type[Exception]) -> type
     if not (isinstance(klass, type) and issubclass(klass, base)):
         raise error(f"{class_path!r} is not a {base.__name__}")
     return klass
+
+
+def jsonable(value):
+    """``value`` with numpy arrays / scalars and tuples turned into JSON-ready lists and numbers."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -2,5 +2,5 @@
 policy: runs/quickstart
 testset: data/cache/testsets/quickstart
 out_dir: runs/quickstart/evaluation
-system: manutec_r3
+# system, problem and hand-over settings come from the run (run.json)
 handover: false

@@ -38,9 +38,11 @@ evaluations:
   previous_work_lqr:        # Sec. III-C: hand-over, exit rule as specified (||x - x_goal|| > c_out)
     testset: data/cache/testsets/previous_work
     handover: true
+    handover_settings: configs/handover/manutec_r3_paper.yaml   # also for runs whose run.json predates it
   previous_work_lqr_joints: # Sec. III-C variant: exit measured on the joint positions
     testset: data/cache/testsets/previous_work
     handover: true
+    handover_settings: configs/handover/manutec_r3_paper.yaml
     exit_distance: joints
 executor: process
 workers: 2

@@ -14,6 +14,6 @@ evaluations:
     testset: data/cache/testsets/double_integrator_tiny
     system: double_integrator
     n_plot: 2
-fit_overrides: [--budget, "2"]
+fit_overrides: {budget: 2}
 executor: process
 workers: 2

@@ -19,7 +19,6 @@ is held at its final value), Lagrange-cost ratio up to ``t'_sim`` (Fig. 3), succ
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -33,10 +32,11 @@ from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError, StoreError
 from torchtraj.evaluation import metrics as M
+from torchtraj.evaluation.resolve import resolve, resolve_policy
 from torchtraj.io import atomic_write_text
 from torchtraj.ocp.trajectory import Trajectory
-from torchtraj.simulation import LearnedPolicy, Policy, SwitchedPolicy, design_lqr_pi, simulate
-from torchtraj.systems import ControlSystem, make_system
+from torchtraj.simulation import Handover, Policy, simulate
+from torchtraj.systems import ControlSystem, system_spec
 
 __all__ = ["FAILURE_EVENTS", "ReferenceCase", "evaluate", "evaluate_cases", "load_testset", "resolve_policy"]
 
@@ -94,59 +94,6 @@ def load_testset(testset) -> list[ReferenceCase]:
     if not cases:
         raise StoreError("the test set holds no successful reference trajectory")
     return cases
-
-
-def _load_entry_point(spec: str):
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise ConfigError(f"policy {spec!r}: expected a run directory or an entry point 'package.module:attribute'")
-    try:
-        obj = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ConfigError(f"policy {spec!r}: cannot import {module_name!r} ({exc})") from exc
-    for part in attr.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError:
-            raise ConfigError(f"policy {spec!r}: {module_name!r} has no attribute {attr!r}") from None
-    if callable(obj) and not isinstance(obj, Policy) and not hasattr(obj, "predict_mean") \
-            and not hasattr(obj, "closed_loop"):
-        obj = obj()  # a factory
-    return obj
-
-
-def resolve_policy(policy, system: ControlSystem, handover: bool = False, c_in: float = 0.15,
-                   c_out: float = 0.6, x_goal=None, u_goal=None, exit_distance: str = "state") -> Policy:
-    """A simulation :class:`Policy` from a Policy, a trained policy (``closed_loop``), an
-    approximator (``predict_mean``), a run directory or an entry point ``"pkg.mod:attr"``
-    (an object of those kinds, or a zero-argument factory of one).
-
-    With ``handover`` a plain learned policy is wrapped in the paper's :class:`SwitchedPolicy`
-    with the LQR-PI controller designed at the goal (``x_goal``, ``u_goal``; default: the
-    trained policy's problem, else the system's); ``exit_distance`` as in :class:`SwitchedPolicy`.
-    """
-    if isinstance(policy, (str, os.PathLike)):
-        path = Path(policy)
-        if path.is_dir() and (path / "run.json").is_file():
-            from torchtraj.policy import load_policy
-
-            policy = load_policy(path)
-        else:
-            policy = _load_entry_point(str(policy))
-    if hasattr(policy, "closed_loop") and not isinstance(policy, Policy):
-        trained_problem = getattr(policy, "problem", None)
-        if trained_problem is not None and x_goal is None:
-            x_goal, u_goal = trained_problem.x_goal, trained_problem.u_goal
-        policy = policy.closed_loop(handover=False)
-    if not isinstance(policy, Policy):
-        if not hasattr(policy, "predict_mean"):
-            raise ConfigError(f"cannot make a policy from a {type(policy).__name__}: need a Policy, "
-                              "an approximator with predict_mean, or a trained policy")
-        policy = LearnedPolicy(policy, system.control_box)
-    if handover and not isinstance(policy, SwitchedPolicy):
-        policy = SwitchedPolicy(policy, design_lqr_pi(system, x_goal, u_goal), c_in=c_in, c_out=c_out,
-                                exit_distance=exit_distance)
-    return policy
 
 
 def _reference_lagrange(traj: Trajectory, problem) -> float:
@@ -270,12 +217,15 @@ def evaluate(
     policy: str | Policy,
     testset: Path | str,
     out_dir: Path | str = Path("evaluation"),
-    system: str = "manutec_r3",
+    system: ControlSystem | str | None = None,
     system_config: dict | None = None,
+    problem: dict | None = None,
     handover: bool = False,
-    c_in: float = 0.15,
-    c_out: float = 0.6,
-    exit_distance: str = "state",
+    handover_settings: Handover | str | None = None,
+    c_in: float | None = None,
+    c_out: float | None = None,
+    exit_distance: str | None = None,
+    on_exit: str | None = None,
     c_succ: float = M.C_SUCC,
     reach_tol: float = M.REACH_TOL,
     horizon_factor: float = 3.0,
@@ -299,10 +249,16 @@ def evaluate(
             approximator with ``predict_mean``, a trained policy, or a factory of one), or a Policy.
         testset: a trajectory-store directory (e.g. from ``torchtraj testset``).
         out_dir: where ``per_trajectory.csv``, ``summary.json`` and the figures go.
-        system, system_config: the registered system and its constructor arguments.
+        system, system_config: the system (an alias, a class path or class_path/init_args) and its
+            constructor arguments.  A run directory brings its own: then they override it, and
+            another system class than the run's is a ConfigError.
+        problem: overrides of the run's problem (or of the system's default problem).
         handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
-        c_in, c_out: hand-over and PI-region radii; c_succ: success threshold; reach_tol: goal ball.
-        exit_distance: ``"state"`` (the paper: ``||x - x_goal|| > c_out`` ends the run) or ``"joints"``.
+        handover_settings: hand-over settings (a dict or a YAML file; default: the run's, else scaled
+            to the system); ``c_in``, ``c_out``, ``exit_distance`` (``"state"``, the paper:
+            ``||x - x_goal|| > c_out`` ends the run, or ``"joints"``) and ``on_exit`` (``"fail"`` or
+            ``"switch_back"``) override single settings.
+        c_succ: success threshold; reach_tol: goal ball.
         horizon_factor: horizon in units of the reference's ``t_f`` (no hand-over).
         handover_horizon: horizon in seconds with hand-over.
         method, rtol, atol, step_size: integrator (``"dopri5"`` or fixed-step ``"rk4"``).
@@ -316,13 +272,18 @@ def evaluate(
     """
     from torchtraj.evaluation import plots
 
-    model = make_system(system, **dict(system_config or {}))
-    problem = model.point_to_point()
+    if system_config and system is None:
+        raise ConfigError("system_config given without system")
+    if system_config:
+        system = {"class_path": system, "init_args": dict(system_config)} if isinstance(system, str) else system
+        if not isinstance(system, dict):
+            raise ConfigError("system_config goes with a system name or class path, not an instance")
+    resolved = resolve(policy, system, problem, handover, handover_settings, c_in=c_in, c_out=c_out,
+                       exit_distance=exit_distance, on_exit=on_exit)
+    model, problem, closed_loop = resolved.system, resolved.problem, resolved.closed_loop
     cases = load_testset(testset)
     if limit is not None:
         cases = cases[: int(limit)]
-    closed_loop = resolve_policy(policy, model, handover, c_in, c_out, problem.x_goal, problem.u_goal,
-                                 exit_distance)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table_path = out / "per_trajectory.csv"
@@ -340,8 +301,9 @@ def evaluate(
     summary = M.summarize(table)
     summary["settings"] = {
         "policy": policy if isinstance(policy, str) else type(policy).__name__,
-        "testset": str(testset), "system": system, "system_config": dict(system_config or {}),
-        "handover": handover, "c_in": c_in, "c_out": c_out, "exit_distance": exit_distance,
+        "testset": str(testset), "system": system_spec(model), "problem": problem.to_dict(),
+        "handover": handover,
+        "handover_settings": None if resolved.handover is None else resolved.handover.to_dict(),
         "c_succ": c_succ, "reach_tol": reach_tol,
         "horizon_factor": horizon_factor, "handover_horizon": handover_horizon, "method": method,
         "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,

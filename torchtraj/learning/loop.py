@@ -27,9 +27,11 @@ from tqdm.auto import tqdm
 from torchtraj.errors import ConfigError
 from torchtraj.learning.context import make_flow, make_rollout
 from torchtraj.learning.rundir import RunDirectory
+from torchtraj.learning.runinfo import RunInfo
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
+from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
 from torchtraj.systems import ControlSystem, system_name
 
@@ -63,7 +65,12 @@ class LearningLoop:
     ``strategy`` is one strategy or a list (combined with :class:`RoundRobin`).
     ``budget`` successful trajectories; at most ``max_failures`` failed solves (default:
     ``budget``).  ``points_per_trajectory`` data points per trajectory, evenly spaced in
-    time.  ``data_filter`` overrides the approximator's default filter.
+    time.  ``data_filter`` overrides the approximator's default filter.  ``handover`` (a
+    :class:`~torchtraj.simulation.Handover` or its dict) is recorded for :func:`torchtraj.load_policy`
+    and the evaluation; it does not change what the run learns.
+
+    :meth:`run` writes ``run.json`` (:class:`~torchtraj.learning.runinfo.RunInfo`) first, so a run
+    started from Python loads like one started by the CLI or a study.
     """
 
     def __init__(self, system: ControlSystem, approximator, strategy: Strategy | list[Strategy],
@@ -71,7 +78,7 @@ class LearningLoop:
                  solver: Transcription | None = None, data_filter=None, budget: int = 30,
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
-                 logger: str = "csv", fingerprint: dict | None = None):
+                 logger: str = "csv", fingerprint: dict | None = None, handover=None):
         if budget < 1:
             raise ConfigError(f"budget must be at least 1, got {budget}")
         if points_per_trajectory < 2:
@@ -87,7 +94,16 @@ class LearningLoop:
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
         self.dir = RunDirectory(run_dir)
+        self.handover = None if handover is None else Handover.from_dict(handover)
         self.fingerprint = self._fingerprint(fingerprint)
+
+    def run_info(self) -> RunInfo:
+        """The record of this run (what ``run.json`` holds)."""
+        return RunInfo.of_run(self.system, self.problem, self.fingerprint, solver=self.solver_settings,
+                              approximator=self.approximator,
+                              strategies=list(getattr(self.strategy, "strategies", [self.strategy])),
+                              data_filter=self.data_filter, points_per_trajectory=self.points,
+                              handover=self.handover)
 
     # --- identity of a run -------------------------------------------------------------
     def _fingerprint(self, extra: dict | None) -> str:
@@ -149,6 +165,7 @@ class LearningLoop:
         """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`."""
         self.dir.root.mkdir(parents=True, exist_ok=True)
         state = self._load_state()
+        self.dir.write_info(self.run_info())
         store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
         trajectories = {key: store.read(key) for key in store.keys()}
         solver = self.solver_settings.build(self.system, self.problem)

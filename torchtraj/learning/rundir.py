@@ -1,7 +1,8 @@
 """Everything a learning run produces lives under one directory:
 
     run_dir/
-      config.yaml              resolved configuration (written by the CLI)
+      run.json                 what the run learned for: system, problem, solver, hand-over, ... (any start)
+      config.yaml              resolved configuration (written by the CLI and the study)
       trajectories/            TrajectoryStore: one file per attempt (failed solves too)
       approximators/           the approximator after every iteration (attempt_0007.pt, ...)
       approximator.pt          the latest approximator (what load_policy reads)
@@ -73,3 +74,30 @@ class RunDirectory:
         writer.writeheader()
         writer.writerows(records)
         atomic_write_bytes(self.log, buffer.getvalue().encode())
+
+    # --- run.json: the run's record (torchtraj.learning.runinfo) --------------------------
+    @property
+    def info(self) -> Path:
+        return self.root / "run.json"
+
+    def write_info(self, info) -> None:
+        """Write ``run.json`` from a :class:`~torchtraj.learning.runinfo.RunInfo` (atomically)."""
+        import json
+
+        atomic_write_bytes(self.info, json.dumps(info.to_dict(), indent=1).encode())
+
+    def read_info(self):
+        """The :class:`~torchtraj.learning.runinfo.RunInfo` of this run (current and 0.1.0 formats).
+
+        Raises :class:`StoreError` if there is no ``run.json`` or it is not one."""
+        import json
+
+        from torchtraj.learning.runinfo import RunInfo
+
+        if not self.info.is_file():
+            raise StoreError(f"{self.info}: not a torchtraj run directory (no run.json)")
+        try:
+            data = json.loads(self.info.read_text())
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{self.info}: unreadable ({exc})") from exc
+        return RunInfo.from_dict(data, str(self.info))

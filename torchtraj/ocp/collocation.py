@@ -23,6 +23,7 @@ from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.ocp.transcription import build_nlp, costates
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems import ControlSystem, make_system, system_name
+from torchtraj.validation import jsonable as _jsonable
 
 #: IPOPT options used unless overridden (console output off)
 DEFAULT_IPOPT = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 1000}
@@ -38,7 +39,8 @@ SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 @dataclass
 class SolverSpec:
-    """Plain data that rebuilds a :class:`DirectCollocation` (e.g. inside a worker process)."""
+    """Plain data that rebuilds a :class:`DirectCollocation` (e.g. inside a worker process);
+    ``system`` is an alias of :data:`torchtraj.systems.SYSTEMS` or a class path."""
 
     system: str
     system_config: dict = field(default_factory=dict)
@@ -60,18 +62,6 @@ class SolverSpec:
 
     def to_dict(self) -> dict:
         return _jsonable(asdict(self))
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 class DirectCollocation:
@@ -115,7 +105,7 @@ class DirectCollocation:
             raise ConfigError(f"IPOPT rejected the options {options}: {exc}") from exc
 
     def spec(self) -> SolverSpec:
-        """Plain data rebuilding this solver (system registry name + config, problem dict, settings)."""
+        """Plain data rebuilding this solver (system alias or class path + config, problem dict, settings)."""
         return SolverSpec(system=system_name(self.system), system_config=_jsonable(self.system.config()),
                           problem=self.problem.to_dict(), method=self.method, intervals=self.intervals,
                           degree=self.degree, ipopt_options=dict(self.ipopt_options),

@@ -39,9 +39,9 @@ def library_versions() -> dict:
     import casadi
     import torch
 
-    import torchtraj
+    from torchtraj.version import __version__
 
-    return {"torchtraj": torchtraj.__version__, "casadi": casadi.__version__, "numpy": np.__version__,
+    return {"torchtraj": __version__, "casadi": casadi.__version__, "numpy": np.__version__,
             "torch": torch.__version__, "python": platform.python_version()}
 
 

@@ -21,7 +21,7 @@ from torchtraj.ocp.collocation import SolverSpec
 from torchtraj.ocp.parallel import solve_many
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.parallel import ExecutorSpec
-from torchtraj.systems import make_system
+from torchtraj.systems import ControlSystem, as_system, system_name
 
 TESTSETS = ("distance_groups", "previous_work")
 DISTANCES = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
@@ -66,7 +66,7 @@ def generate_testset(
     n_per_group: int = 50,
     n_total: int = 200,
     seed: int = 0,
-    system: str = "manutec_r3",
+    system: ControlSystem | str = "manutec_r3",
     system_config: dict | None = None,
     method: str = "hermite_simpson",
     intervals: int = 50,
@@ -78,12 +78,17 @@ def generate_testset(
 ) -> TrajectoryStore:
     """Solve test set ``name`` into the store at ``out``; keys already stored are skipped.
 
+    ``system`` is a system instance, an alias (``manutec_r3``) or a class path (``mypkg.MyArm``,
+    importable in the worker processes too), built with ``system_config``.
     Failed solves are stored too (``success=False`` with the reason), so a rerun does
     not repeat them; the evaluator filters on ``success``.  Returns the store.
     """
-    spec = SolverSpec(system=system, system_config=dict(system_config or {}), method=method,
+    model = as_system(system, **dict(system_config or {}))
+    # a named system keeps the arguments as given (the provenance of existing stores stays the same)
+    config = model.config() if isinstance(system, ControlSystem) else dict(system_config or {})
+    spec = SolverSpec(system=system if isinstance(system, str) else system_name(model), system_config=config,
+                      method=method,
                       intervals=intervals, degree=degree, ipopt_options=ipopt_options)
-    model = make_system(system, **spec.system_config)
     problem = model.point_to_point()
     spec.problem = problem.to_dict()
     starts, dist, groups = starts_for_testset(name, problem.x_start, problem.state_box, n_per_group,

@@ -1,6 +1,7 @@
 """Closed-loop simulation: batched policies, the LQR-designed PI controller, the simulator."""
 
-from torchtraj.simulation.lqr import PAPER_Q_I, PAPER_Q_U, PAPER_Q_X, LQRDesign, design_lqr_pi
+from torchtraj.simulation.handover import Handover
+from torchtraj.simulation.lqr import LQRDesign, default_weights, design_lqr_pi
 from torchtraj.simulation.policies import (
     CallablePolicy,
     ConstantControl,
@@ -13,7 +14,7 @@ from torchtraj.simulation.policies import (
 from torchtraj.simulation.simulator import EVENTS, SimulationResult, simulate
 
 __all__ = [
-    "EVENTS", "PAPER_Q_I", "PAPER_Q_U", "PAPER_Q_X", "CallablePolicy", "ConstantControl", "LQRDesign",
+    "EVENTS", "CallablePolicy", "ConstantControl", "Handover", "LQRDesign", "default_weights",
     "LQRPIController", "LearnedPolicy", "LinearFeedback", "Policy", "SimulationResult", "SwitchedPolicy",
     "design_lqr_pi", "simulate",
 ]

@@ -1,8 +1,9 @@
 """Run a grid of learning runs (scenario x approximator x seed) and evaluate each on test sets.
 
-Each cell is one ``torchtraj fit`` (a base config per approximator plus a scenario overlay,
-``seed_everything`` set to the seed) followed by ``torchtraj evaluate`` for every requested
-evaluation.  Cells run side by side through the project's executors (``serial``,
+Each cell is one learning run (a base config per approximator plus a scenario overlay and the
+study's ``fit_overrides``, ``seed_everything`` and the approximator's own ``seed``, where it takes
+one, set to the cell's seed) followed by every requested evaluation, both through
+:mod:`torchtraj.experiment` (no command line).  Cells run side by side through the project's executors (``serial``,
 ``process`` or ``ray``); every cell's run directory resumes, and an evaluation whose
 ``summary.json`` exists is not repeated, so an interrupted study continues where it stopped.
 
@@ -19,6 +20,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from itertools import product
 from pathlib import Path
+
+import yaml
 
 from torchtraj.errors import ConfigError
 from torchtraj.io import atomic_write_bytes
@@ -48,7 +51,7 @@ class CellTask:
     out: str
     configs: list[str]
     evaluations: dict[str, dict]
-    fit_overrides: list[str] = field(default_factory=list)
+    fit_overrides: dict = field(default_factory=dict)
 
 
 def cells_of(grid: list[dict], evaluations: list[str]) -> dict[Cell, list[str]]:
@@ -77,39 +80,42 @@ def run_cell(task: CellTask) -> dict:
     """Fit and evaluate one cell in this process (resumable); returns its record."""
     import torch
 
-    from torchtraj.cli import TorchTrajCLI
+    from torchtraj import experiment
 
     torch.set_num_threads(1)
     cell_dir = Path(task.out) / task.cell.name
     run_dir = cell_dir / "run"
     record = {**asdict(task.cell), "name": task.cell.name, "run_dir": str(run_dir), "evaluations": {}}
-    args = ["fit"]
-    for config in task.configs:
-        args += ["--config", config]
-    # the seed reaches the global RNGs and the approximator's own (MLP initialisation, dropout masks)
-    args += ["--seed_everything", str(task.cell.seed), "--model.init_args.seed", str(task.cell.seed),
-             "--trainer.run_dir", str(run_dir),
-             "--trainer.progress", "false", "--trainer.logger", "none", *task.fit_overrides]
     done = [name for name in task.evaluations if (cell_dir / name / "summary.json").exists()]
     previous = cell_dir / "cell.json"
     if len(done) == len(task.evaluations) and previous.exists():  # finished in an earlier session
         return json.loads(previous.read_text())
     start = time.perf_counter()
-    TorchTrajCLI(args=args)
+    config = experiment.load_fit_config(task.configs, {**task.fit_overrides, "trainer.run_dir": str(run_dir)},
+                                        seed=task.cell.seed)
+    experiment.fit_config(config, run_dir, progress=False, logger="none")
     record["fit_wall_time"] = time.perf_counter() - start
     for name, settings in task.evaluations.items():
         out_dir = cell_dir / name
-        summary_path = out_dir / "summary.json"
         start = time.perf_counter()
-        if not summary_path.exists():
-            eval_args = ["evaluate", "--policy", str(run_dir), "--out_dir", str(out_dir), "--label",
-                         task.cell.name, "--progress", "false"]
-            for key, value in settings.items():
-                eval_args += [f"--{key}", json.dumps(value) if not isinstance(value, str) else value]
-            TorchTrajCLI(args=eval_args)
+        if not (out_dir / "summary.json").exists():
+            experiment.evaluate_run(run_dir, out_dir=out_dir, label=task.cell.name, progress=False, **settings)
         record["evaluations"][name] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start}
     atomic_write_bytes(previous, json.dumps(record, indent=1).encode())
     return record
+
+
+def overrides_of(fit_overrides: dict | list | None) -> dict:
+    """``fit_overrides`` as a mapping (dotted keys allowed); the command-line form of torchtraj 0.1.0,
+    ``["--budget", "10", ...]``, is read as pairs of a key and a YAML value."""
+    if fit_overrides is None:
+        return {}
+    if isinstance(fit_overrides, dict):
+        return dict(fit_overrides)
+    items = list(fit_overrides)
+    if len(items) % 2 or not all(str(k).startswith("--") for k in items[::2]):
+        raise ConfigError(f"fit_overrides: expected a mapping (or --key value pairs), got {items}")
+    return {str(k)[2:]: yaml.safe_load(str(v)) for k, v in zip(items[::2], items[1::2])}
 
 
 def _failed(task: CellTask, reason: str) -> dict:
@@ -122,7 +128,7 @@ def run_study(
     scenarios: dict[str, str] | None = None,
     grid: list[dict] | None = None,
     evaluations: dict[str, dict] | None = None,
-    fit_overrides: list[str] | None = None,
+    fit_overrides: dict | list[str] | None = None,
     executor: ExecutorSpec = "process",
     workers: int | None = None,
 ) -> list[dict]:
@@ -133,8 +139,9 @@ def run_study(
         base_configs: approximator name -> fit config (e.g. ``gp: configs/manutec_r3_gp.yaml``).
         scenarios: scenario name -> overlay config (e.g. ``noAdj: configs/scenarios/noAdj.yaml``).
         grid: blocks of ``scenarios`` x ``approximators`` x ``seeds`` (optionally ``evaluations``: a subset).
-        evaluations: evaluation name -> arguments of ``torchtraj evaluate`` (``testset``, ``handover``, ...).
-        fit_overrides: extra command-line arguments of every ``fit`` (e.g. ``["--budget", "10"]``).
+        evaluations: evaluation name -> arguments of :func:`torchtraj.evaluation.evaluate` (``testset``,
+            ``handover``, ...; system, problem and hand-over settings come from each run).
+        fit_overrides: settings of every fit over its configs (e.g. ``{budget: 10}``, dotted keys allowed).
         executor, workers: how cells run side by side (``serial``, ``process`` or ``ray``).
     """
     from torchtraj.parallel import make_executor
@@ -151,7 +158,7 @@ def run_study(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [CellTask(cell, str(out), [base_configs[cell.approximator], scenarios[cell.scenario]],
-                      {name: evaluations[name] for name in names}, list(fit_overrides or []))
+                      {name: evaluations[name] for name in names}, overrides_of(fit_overrides))
              for cell, names in cells.items()]
     records: list[dict | None] = [None] * len(tasks)
 

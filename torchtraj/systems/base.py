@@ -34,13 +34,19 @@ class ControlSystem(ABC):
     """A continuous-time control system ``xdot = f(x, u)`` with box bounds.
 
     Subclasses set :attr:`state_names`, :attr:`control_names`, :attr:`state_box`,
-    :attr:`control_box` and implement :meth:`rhs` and :meth:`point_to_point`.
+    :attr:`control_box` and implement :meth:`rhs` and :meth:`point_to_point`.  A mechanical
+    system also declares :attr:`position_indices` and :attr:`velocity_indices` (the velocity of
+    ``x[position_indices[k]]`` is ``x[velocity_indices[k]]``): the LQR-PI hand-over integrates the
+    position errors and switches on their distance to the goal.
     """
 
     state_names: tuple[str, ...]
     control_names: tuple[str, ...]
     state_box: Box
     control_box: Box
+    #: which states are positions and which their velocities (``None``: not declared)
+    position_indices: tuple[int, ...] | None = None
+    velocity_indices: tuple[int, ...] | None = None
 
     # --- to implement ---------------------------------------------------------------
     @abstractmethod

@@ -53,6 +53,7 @@ class ManutecR3(ControlSystem):
 
     state_names = ("q1", "q2", "q3", "qd1", "qd2", "qd3")
     control_names = ("u1", "u2", "u3")
+    position_indices, velocity_indices = (0, 1, 2), (3, 4, 5)
     state_box = Box.symmetric(X_MAX)
     control_box = Box.symmetric(U_MAX)
 

@@ -14,6 +14,7 @@ class DoubleIntegrator(ControlSystem):
 
     state_names = ("p", "v")
     control_names = ("a",)
+    position_indices, velocity_indices = (0,), (1,)
 
     def __init__(self, u_max: float = 1.0, x_max: tuple[float, float] = (5.0, 3.0)):
         self.u_max, self.x_max = float(u_max), tuple(float(v) for v in x_max)
@@ -43,6 +44,7 @@ class Pendulum(ControlSystem):
 
     state_names = ("theta", "omega")
     control_names = ("torque",)
+    position_indices, velocity_indices = (0,), (1,)
 
     def __init__(self, mass: float = 1.0, length: float = 1.0, damping: float = 0.1,
                  gravity: float = 9.81, u_max: float = 8.0, x_max: tuple[float, float] = (6.0, 8.0)):
@@ -83,6 +85,7 @@ class CartPole(ControlSystem):
 
     state_names = ("p", "theta", "v", "omega")
     control_names = ("force",)
+    position_indices, velocity_indices = (0, 1), (2, 3)
 
     def __init__(self, cart_mass: float = 1.0, pole_mass: float = 0.3, length: float = 0.5,
                  gravity: float = 9.81, u_max: float = 20.0,

@@ -1,0 +1,252 @@
+"""The composition root: torchtraj's stages as plain functions over typed objects.
+
+    from torchtraj import experiment
+    store = experiment.make_testset(system, "data/testsets/mine", n_per_group=5)
+    result = experiment.fit(system, ExactGP(), [AdjointStrategy(), HaltonStrategy()], "runs/mine", budget=20)
+    summary = experiment.evaluate_run("runs/mine", store.root, "runs/mine/evaluation", handover=True)
+
+The ``torchtraj`` command (:mod:`torchtraj.cli`) and the study (:mod:`torchtraj.study.sweep`) are
+thin shells over these functions: the command parses a config into the objects, the study turns
+its config files into the same objects with :func:`load_fit_config` and calls :func:`fit_config`.
+Every run directory gets its ``run.json`` from :class:`~torchtraj.learning.LearningLoop`, whoever
+started it.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from approximators import Approximator, DataFilter
+from torchtraj.errors import ConfigError
+from torchtraj.io import atomic_write_bytes
+from torchtraj.learning.loop import LearningLoop, LoopResult
+from torchtraj.learning.rundir import RunDirectory
+from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
+from torchtraj.ocp.store import TrajectoryStore
+from torchtraj.parallel import ExecutorSpec
+from torchtraj.problem import PointToPointProblem
+from torchtraj.simulation.handover import Handover
+from torchtraj.strategies import Strategy
+from torchtraj.systems import ControlSystem, as_system
+from torchtraj.validation import import_subclass
+
+__all__ = ["FitConfig", "evaluate_run", "fit", "fit_config", "fit_settings", "load_fit_config", "make_testset"]
+
+
+def resolve_problem(system: ControlSystem, problem: PointToPointProblem | dict | None) -> PointToPointProblem:
+    """``problem`` as given, the system's default problem with the overrides of a dict, or the default."""
+    base = system.point_to_point()
+    if problem is None:
+        return base
+    if isinstance(problem, PointToPointProblem):
+        return problem
+    return PointToPointProblem.from_dict(dict(problem), base=base) if problem else base
+
+
+def fit(
+    system: ControlSystem | str | dict,
+    approximator: Approximator,
+    strategies: list[Strategy],
+    run_dir: str | Path,
+    *,
+    problem: PointToPointProblem | dict | None = None,
+    solver: Transcription | None = None,
+    data_filter: DataFilter | None = None,
+    budget: int = 30,
+    points_per_trajectory: int = 40,
+    max_failures: int | None = None,
+    simulation: StrategySimulation | None = None,
+    handover: Handover | dict | str | None = None,
+    progress: bool = True,
+    logger: str = "csv",
+) -> LoopResult:
+    """Run (or resume) the learning loop of the paper's Fig. 1 into ``run_dir``.
+
+    Args:
+        system: the control system (an instance, an alias, a class path or ``{class_path, init_args}``).
+        approximator: the approximator to train (``approximators.ExactGP``, ``MCDropoutMLP``, ...).
+        strategies: start-state strategies, taking turns in this order.
+        run_dir: the run directory (``run.json``, trajectories, approximators, checkpoint, log).
+        problem: a problem, or overrides of the system's default problem (keys of ``PointToPointProblem``).
+        solver: the transcription (default :class:`HermiteSimpson`).
+        data_filter: training-data filter (default: the approximator's own).
+        budget: number of successful trajectories.
+        points_per_trajectory: data points per trajectory, evenly spaced in time.
+        max_failures: failed solves tolerated before stopping (default: ``budget``).
+        simulation: integrator settings of the simulation and sensitivity strategies.
+        handover: hand-over settings recorded for evaluation and ``load_policy`` (a dict or a YAML file).
+        progress, logger: a progress bar; ``"csv"``, ``"tensorboard"`` or ``"none"``.
+    """
+    if approximator is None:
+        raise ConfigError("fit needs an approximator: set model.class_path (e.g. approximators.ExactGP)")
+    if system is None:
+        raise ConfigError("fit needs a system: set system.class_path (e.g. torchtraj.systems.ManutecR3)")
+    if not strategies:
+        raise ConfigError("fit needs at least one entry in strategies")
+    system = as_system(system)
+    loop = LearningLoop(system, approximator, list(strategies), run_dir, problem=resolve_problem(system, problem),
+                        solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
+                        points_per_trajectory=points_per_trajectory, max_failures=max_failures,
+                        simulation=simulation, progress=progress, logger=logger,
+                        handover=None if handover is None else Handover.from_dict(handover))
+    return loop.run()
+
+
+def make_testset(
+    system: ControlSystem | str | dict,
+    out: str | Path,
+    name: str = "distance_groups",
+    *,
+    n_per_group: int = 50,
+    n_total: int = 200,
+    seed: int = 0,
+    solver: Transcription | None = None,
+    executor: ExecutorSpec = "process",
+    workers: int | None = None,
+    progress: bool = True,
+) -> TrajectoryStore:
+    """Solve one of the paper's test sets (``distance_groups`` or ``previous_work``) for ``system``
+    into the trajectory store at ``out`` (resumable); the worker processes rebuild the system from
+    its class path, so a system of the user's module must be importable there (``PYTHONPATH``)."""
+    from torchtraj.ocp.testsets import generate_testset
+
+    solver = solver or HermiteSimpson()
+    return generate_testset(name=name, out=Path(out), n_per_group=n_per_group, n_total=n_total, seed=seed,
+                            system=as_system(system), method=solver.method, intervals=solver.intervals,
+                            degree=solver.degree, ipopt_options=solver.ipopt_options or None,
+                            executor=executor, workers=workers, progress=progress)
+
+
+def evaluate_run(policy, testset, out_dir, **settings) -> dict:
+    """Evaluate ``policy`` (a run directory: its system, problem and hand-over come from ``run.json``;
+    or a Policy / approximator / entry point with ``system=``) on the stored ``testset``; writes the
+    table, the summary and the figures to ``out_dir``.  ``settings``: those of
+    :func:`torchtraj.evaluation.evaluate`."""
+    from torchtraj.evaluation import evaluate
+
+    return evaluate(policy, testset, out_dir, **settings)
+
+
+# --- configs: the objects of a fit config, without the command line ------------------------
+def fit_settings(
+    system: ControlSystem | None = None,
+    problem: dict | None = None,
+    solver: Transcription | None = None,
+    strategies: list[Strategy] | None = None,
+    data_filter: DataFilter | None = None,
+    budget: int = 30,
+    points_per_trajectory: int = 40,
+    max_failures: int | None = None,
+    simulation: StrategySimulation | None = None,
+    handover: Handover | str | None = None,
+) -> dict:
+    """The settings of a fit config besides ``model``, ``trainer`` and ``seed_everything`` (the schema
+    :func:`load_fit_config` parses; the arguments of :func:`fit`)."""
+    return dict(system=system, problem=problem, solver=solver, strategies=strategies, data_filter=data_filter,
+                budget=budget, points_per_trajectory=points_per_trajectory, max_failures=max_failures,
+                simulation=simulation, handover=handover)
+
+
+@dataclass
+class FitConfig:
+    """The instantiated objects of a fit config, and the resolved config (``text``, YAML)."""
+
+    approximator: Approximator
+    settings: dict
+    seed: int | None
+    trainer: dict = field(default_factory=dict)
+    text: str = ""
+
+
+def _fit_parser():
+    from jsonargparse import ArgumentParser
+
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_argument("--seed_everything", type=int | bool | None, default=0)
+    parser.add_argument("--trainer", type=dict, default={})
+    parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
+    parser.add_function_arguments(fit_settings, as_group=False)
+    return parser
+
+
+def _merge(base: dict, overlay: dict) -> dict:
+    """``overlay`` on ``base``: mappings merge key by key, anything else (lists too) is replaced."""
+    out = copy.deepcopy(base)
+    for key, value in overlay.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and "class_path" not in value:
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _dotted(overrides: dict) -> dict:
+    """``{"model.init_args.max_iter": 5}`` -> ``{"model": {"init_args": {"max_iter": 5}}}``."""
+    out: dict = {}
+    for key, value in overrides.items():
+        node = out
+        *parents, last = str(key).split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
+def _accepts_seed(class_path: str) -> bool:
+    klass = import_subclass(class_path, Approximator, ConfigError)
+    return "seed" in inspect.signature(klass.__init__).parameters
+
+
+def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = None,
+                    seed: int | None = None) -> FitConfig:
+    """Instantiate the objects of fit configs (files or dicts, later ones overriding earlier ones,
+    lists replaced whole) with ``overrides`` (dotted keys allowed: ``{"budget": 2}``).
+
+    ``seed`` replaces ``seed_everything`` and reaches the approximator's own ``seed`` where its class
+    takes one.  The global RNGs are seeded (Lightning's ``seed_everything``) before the objects are built.
+    """
+    merged: dict = {}
+    for config in configs:
+        data = config if isinstance(config, dict) else yaml.safe_load(Path(config).read_text())
+        if not isinstance(data, dict):
+            raise ConfigError(f"{config}: a fit config is a mapping")
+        merged = _merge(merged, data)
+    merged = _merge(merged, _dotted(dict(overrides or {})))
+    if seed is not None:
+        merged["seed_everything"] = int(seed)
+    parser = _fit_parser()
+    try:
+        cfg = parser.parse_object(merged)
+    except Exception as exc:  # noqa: BLE001 - jsonargparse reports bad configs in several exception types
+        raise ConfigError(f"invalid fit config {[str(c) for c in configs if not isinstance(c, dict)]}: {exc}") \
+            from exc
+    if cfg.model is None:
+        raise ConfigError("the fit config has no model (the approximator's class_path)")
+    if seed is not None and _accepts_seed(cfg.model.class_path):
+        cfg.model.init_args.seed = int(seed)
+    text = parser.dump(cfg, skip_none=False)
+    chosen = cfg.seed_everything
+    if chosen is not None and chosen is not False:
+        from lightning.fabric.utilities.seed import seed_everything
+
+        seed_everything(int(chosen), verbose=False)
+    init = parser.instantiate_classes(cfg)
+    settings = {k: init[k] for k in inspect.signature(fit_settings).parameters}
+    return FitConfig(approximator=init.model, settings=settings,
+                     seed=None if chosen is None or chosen is False else int(chosen),
+                     trainer=dict(cfg.trainer or {}), text=text)
+
+
+def fit_config(config: FitConfig, run_dir: str | Path, *, progress: bool = False, logger: str = "none") -> LoopResult:
+    """:func:`fit` of a loaded config into ``run_dir``; writes the resolved config as ``config.yaml``."""
+    run = RunDirectory(run_dir)
+    run.root.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(run.config, config.text.encode())
+    settings = dict(config.settings)
+    return fit(settings.pop("system"), config.approximator, settings.pop("strategies"), run.root,
+               progress=progress, logger=logger, **settings)
