@@ -206,6 +206,7 @@ class Approximator(ABC):
             raise ShapeError(f"u: this approximator has n_outputs={self._n_outputs}, got {tuple(u.shape)}")
         check_finite(x, "x")
         check_finite(u, "u")
+        # mixed floating dtypes promote as torch does; the fit itself runs in the approximator's dtype
         return x.to(self._dtype), u.to(self._dtype)
 
     def _prepare_input(self, x) -> tuple[torch.Tensor, torch.dtype, torch.device]:

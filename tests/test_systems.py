@@ -146,8 +146,8 @@ def test_bad_input_raises_typed_errors():
         robot.dynamics(torch.zeros(6), torch.zeros(2))
     with pytest.raises(ShapeError, match="broadcast"):
         robot.dynamics(torch.zeros(4, 6), torch.zeros(3, 3))
-    with pytest.raises(DTypeError, match="float32"):
-        robot.dynamics(torch.zeros(6, dtype=torch.float64), torch.zeros(3, dtype=torch.float32))
+    with pytest.raises(DTypeError, match="complex"):
+        robot.dynamics(torch.zeros(6, dtype=torch.complex128), torch.zeros(3))
     with pytest.raises(NonFiniteError):
         robot.dynamics(torch.full((6,), float("nan")), torch.zeros(3))
     with pytest.raises(DTypeError):

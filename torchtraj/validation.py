@@ -16,8 +16,12 @@ DEFAULT_DTYPE = torch.float64
 def as_tensor(
     value, name: str, *, dtype: torch.dtype | None = None, device=None
 ) -> torch.Tensor:
-    """Convert ``value`` to a floating tensor (float64 unless it already is a floating tensor)."""
+    """Convert ``value`` to a floating tensor (float64 unless it already is a floating tensor).
+
+    Integer and boolean tensors become float64; complex values are a :class:`DTypeError`."""
     if isinstance(value, torch.Tensor):
+        if value.is_complex():
+            raise DTypeError(f"{name}: expected a real tensor, got {value.dtype}")
         if not value.is_floating_point():
             value = value.to(dtype or DEFAULT_DTYPE)
         if dtype is not None and value.dtype != dtype:
@@ -51,21 +55,6 @@ def check_finite(tensor: torch.Tensor, name: str) -> None:
         raise NonFiniteError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
 
 
-def check_same_kind(tensors: Sequence[torch.Tensor], names: Sequence[str]) -> None:
-    """Raise :class:`DTypeError` / :class:`DeviceError` if tensors disagree in dtype or device."""
-    first, first_name = tensors[0], names[0]
-    for tensor, name in zip(tensors[1:], names[1:]):
-        if tensor.dtype != first.dtype:
-            raise DTypeError(
-                f"{name} has dtype {tensor.dtype} but {first_name} has {first.dtype}; "
-                "pass both in one dtype"
-            )
-        if tensor.device != first.device:
-            raise DeviceError(
-                f"{name} is on {tensor.device} but {first_name} is on {first.device}"
-            )
-
-
 def broadcast_batch(a: Sequence[int], b: Sequence[int]) -> tuple[int, ...] | None:
     """Broadcast of two shapes, or None if they do not broadcast (``torch.broadcast_shapes``
     costs ~100 us a call, which matters in the simulator's inner loop)."""
@@ -86,8 +75,10 @@ def check_state_control(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Validate a pair ``x (..., n_x)``, ``u (..., n_u)`` and return them as tensors.
 
-    Non-tensor input becomes float64; tensors keep their dtype and device and
-    must agree with each other.  Leading (batch) shapes must broadcast.
+    Non-tensor input takes the other one's dtype and device (float64 if neither is a tensor);
+    two floating tensors of different dtypes are promoted as :func:`torch.result_type` does
+    (float32 with float64 gives float64) and must be on one device.  Leading (batch) shapes must
+    broadcast.
     """
     x_was_tensor, u_was_tensor = isinstance(x, torch.Tensor), isinstance(u, torch.Tensor)
     x = as_tensor(x, "x")
@@ -97,7 +88,11 @@ def check_state_control(
         x = x.to(dtype=u.dtype, device=u.device)
     check_last_dim(x, n_x, "x")
     check_last_dim(u, n_u, "u")
-    check_same_kind([x, u], ["x", "u"])
+    if x.device != u.device:
+        raise DeviceError(f"u is on {u.device} but x is on {x.device}")
+    if x.dtype != u.dtype:
+        common = torch.promote_types(x.dtype, u.dtype)
+        x, u = x.to(common), u.to(common)
     if broadcast_batch(x.shape[:-1], u.shape[:-1]) is None:
         raise ShapeError(f"batch shapes of x {tuple(x.shape)} and u {tuple(u.shape)} do not broadcast")
     if finite and not bool(torch.isfinite(x).all() & torch.isfinite(u).all()):
