@@ -13,9 +13,12 @@ scenarios:
   full_dagger: configs/scenarios/seeded/full_dagger.yaml
   halton_dagger: configs/scenarios/seeded/halton_dagger.yaml
   full_points80: configs/scenarios/seeded/full_points80.yaml
+  full_control_spaced: configs/scenarios/seeded/full_control_spaced.yaml
   halton: configs/scenarios/seeded/halton.yaml
 grid:
-  - {scenarios: [full, full_dagger, halton_dagger, full_points80, halton], approximators: [gp], seeds: [0, 1, 2]}
+  - {scenarios: [full, full_dagger, halton_dagger, halton], approximators: [gp], seeds: [0, 1, 2]}
+  # second stage (run after the first): the other levers
+  - {scenarios: [full_points80, full_control_spaced], approximators: [gp], seeds: [0, 1, 2]}
 evaluations:
   distance_groups:
     testset: data/cache/testsets/distance_groups

@@ -59,16 +59,17 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
                          title: str | None = None) -> Path:
     """One panel per approximator: ``metric`` against the number of trajectories, one line per
     scenario (median over seeds, the band spans min to max over seeds).  PNG and PDF."""
-    import matplotlib.pyplot as plt
+    import matplotlib
+    from matplotlib.figure import Figure
 
     if metric not in CURVE_METRICS:
         raise StoreError(f"unknown curve metric {metric!r}; known: {sorted(CURVE_METRICS)}")
     summary = curve_summary(table, metric)
     approximators = list(dict.fromkeys(summary["approximator"]))
     scenarios = list(dict.fromkeys(table.sort_values("scenario")["scenario"]))
-    colours = {s: plt.get_cmap("tab10")(i % 10) for i, s in enumerate(scenarios)}
-    fig, axes = plt.subplots(1, len(approximators), figsize=(3.5 * len(approximators), 3.0), squeeze=False,
-                             sharey=True)
+    colours = {s: matplotlib.colormaps["tab10"](i % 10) for i, s in enumerate(scenarios)}
+    fig = Figure(figsize=(3.5 * len(approximators), 3.0))
+    axes = fig.subplots(1, len(approximators), squeeze=False, sharey=True)
     for ax, approximator in zip(axes[0], approximators):
         part = summary[summary["approximator"] == approximator]
         for scenario in scenarios:
@@ -93,5 +94,4 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=150)
     fig.savefig(path.with_suffix(".pdf"))
-    plt.close(fig)
     return path
