@@ -54,7 +54,7 @@ def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path):
 
 
 def test_study_and_report_configs_parse():
-    for name in ("tiny.yaml", "paper.yaml", "levers.yaml", "learning_curves.yaml"):
+    for name in ("tiny.yaml", "paper.yaml", "learning_curves.yaml"):
         TorchTrajCLI(args=["study", "--config", str(CONFIGS / "study" / name)], instantiate_only=True)
     for name in ("tiny_report.yaml", "paper_report.yaml", "learning_curves_report.yaml"):
         TorchTrajCLI(args=["report", "--config", str(CONFIGS / "study" / name)], instantiate_only=True)

@@ -18,9 +18,21 @@ scenarios:
   halton: configs/scenarios/seeded/halton.yaml
   uniform_ball: configs/scenarios/seeded/uniform_ball.yaml
   latin_hypercube: configs/scenarios/seeded/latin_hypercube.yaml
-grid:
-  - {scenarios: [full, full_c, halton, uniform_ball, latin_hypercube], approximators: [gp, ensemble],
+  # levers beyond the paper (RESULTS.md): the DAgger-like fifth strategy, more or re-spaced points
+  full_dagger: configs/scenarios/seeded/full_dagger.yaml
+  halton_dagger: configs/scenarios/seeded/halton_dagger.yaml
+  full_points80: configs/scenarios/seeded/full_points80.yaml
+  full_control_spaced: configs/scenarios/seeded/full_control_spaced.yaml
+grid:   # one block per seed, so that a partly done study has every scenario at its first seeds
+  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
+     approximators: [gp], seeds: [0]}
+  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
+     approximators: [gp], seeds: [1]}
+  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
+     approximators: [gp], seeds: [2]}
+  - {scenarios: [full, halton, full_dagger, uniform_ball, latin_hypercube, full_c], approximators: [ensemble],
      seeds: [0, 1, 2]}
+  - {scenarios: [full_points80, full_control_spaced], approximators: [gp], seeds: [0, 1, 2]}
 budgets: [10, 20, 30, 60, 100]
 evaluations:
   distance_groups:            # Sec. III-A set, no hand-over: success d < 0.15
