@@ -23,7 +23,7 @@ from approximators.normalization import Standardizer
 from approximators.posterior import Posterior
 from torchtraj.errors import ConfigError, DeviceError, NotFittedError, ShapeError, StoreError
 from torchtraj.io import atomic_torch_save, load_torch, verify_digest, with_digest
-from torchtraj.validation import as_tensor, check_finite, import_subclass
+from torchtraj.validation import TRUST_ENV, as_tensor, check_finite, import_subclass, trusted_class_paths
 
 FORMAT = "torchtraj-approximator"
 #: version 2 files carry a content checksum; version 1 (torchtraj 0.1.0) files are still read
@@ -36,8 +36,6 @@ BUILTIN_APPROXIMATORS = ("approximators.gp.ExactGP", "approximators.mc_dropout.M
                          "approximators.ensemble.DeepEnsemble")
 BUILTIN_FILTERS = ("approximators.filters.KeepAll", "approximators.filters.DistanceFilter",
                    "approximators.filters.QRFilter", "approximators.filters.PivotedCholeskyFilter")
-#: environment variable: comma-separated dotted class paths the user trusts in stored files
-TRUST_ENV = "TORCHTRAJ_TRUSTED_CLASSES"
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
@@ -69,17 +67,6 @@ class UpdateReport:
 
     def summary(self) -> str:
         return f"{self.filter.summary()}; refit in {self.fit.wall_time:.2f} s on {self.fit.n_points} points"
-
-
-def _dotted(item) -> str:
-    return f"{item.__module__}.{item.__qualname__}" if isinstance(item, type) else str(item)
-
-
-def trusted_class_paths(builtin: tuple[str, ...], trusted=()) -> frozenset[str]:
-    """Dotted class paths a stored ``class_path`` may name: ``builtin``, the ``trusted`` classes
-    (class objects or dotted paths) and those listed in ``$TORCHTRAJ_TRUSTED_CLASSES``."""
-    env = [p.strip() for p in os.environ.get(TRUST_ENV, "").split(",") if p.strip()]
-    return frozenset(builtin) | {_dotted(t) for t in trusted or ()} | frozenset(env)
 
 
 def parse_dtype(name: str) -> torch.dtype:
@@ -228,6 +215,7 @@ class Approximator(ABC):
             raise ShapeError(f"u: this approximator has n_outputs={self._n_outputs}, got {tuple(u.shape)}")
         check_finite(x, "x")
         check_finite(u, "u")
+        # mixed floating dtypes promote as torch does; the fit itself runs in the approximator's dtype
         return x.to(self._dtype), u.to(self._dtype)
 
     def _prepare_input(self, x) -> tuple[torch.Tensor, torch.dtype, torch.device]:

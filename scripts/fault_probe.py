@@ -32,7 +32,6 @@ import torch
 import torchtraj
 import torchtraj.io
 from approximators import Approximator, ExactGP
-from torchtraj.cli import write_run_info
 from torchtraj.errors import TorchTrajError
 from torchtraj.learning import HermiteSimpson, LearningLoop, StrategySimulation
 from torchtraj.ocp.store import MANIFEST, TrajectoryStore
@@ -85,9 +84,7 @@ def loop(run_dir: Path, budget: int = 2, **kw) -> LearningLoop:
 
 
 def fit(run_dir: Path, **kw):
-    lp = loop(run_dir, **kw)
-    write_run_info(run_dir, lp.system, lp.problem, lp.fingerprint)
-    return lp.run()
+    return loop(run_dir, **kw).run()  # writes run.json too
 
 
 def run_data(run_dir: Path) -> dict:
@@ -203,7 +200,8 @@ def main() -> None:
                 record("corruption", f"8-byte flip {s} in {name}, resume",
                        "clear error" if Path(name).name in str(exc) else "silent failure")
     info = json.loads((reference / "run.json").read_text())
-    for case, text in (("run.json names another system", json.dumps({**info, "system": "pendulum"})),
+    pendulum = {"class_path": "torchtraj.systems.Pendulum", "init_args": {}}
+    for case, text in (("run.json names another system", json.dumps({**info, "system": pendulum})),
                        ("run.json truncated", json.dumps(info)[:40]), ("run.json is {}", "{}")):
         run = copy_of(reference, tmp, "runjson_" + str(abs(hash(case))))
         (run / "run.json").write_text(text)

@@ -25,12 +25,8 @@ def tiny_loop(run_dir, budget=BUDGET):
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
-    from torchtraj.cli import write_run_info
-
     run = tmp_path_factory.mktemp("finished") / "run"
-    loop = tiny_loop(run)
-    write_run_info(run, loop.system, loop.problem, loop.fingerprint)
-    loop.run()
+    tiny_loop(run).run()  # writes run.json too
     return run
 
 
@@ -100,14 +96,15 @@ def test_a_damaged_latest_approximator_is_rebuilt_from_the_checkpoint_on_resume(
 def test_run_json_is_verified(run):
     info = json.loads((run / "run.json").read_text())
     assert len(info["sha256"]) == 64
-    (run / "run.json").write_text(json.dumps({**info, "system": "manutec_r3"}))
+    other = {"class_path": "torchtraj.systems.ManutecR3", "init_args": {}}
+    (run / "run.json").write_text(json.dumps({**info, "system": other}))
     with pytest.raises(StoreError, match=r"run\.json: checksum mismatch"):
         torchtraj.load_policy(run)
     (run / "run.json").write_text(json.dumps(info)[:40])
     with pytest.raises(StoreError, match=r"run\.json: unreadable or truncated"):
         torchtraj.load_policy(run)
     (run / "run.json").write_text("{}")
-    with pytest.raises(StoreError, match=r"run\.json: lacks \['system'"):
+    with pytest.raises(StoreError, match=r"run\.json: not a run record"):
         torchtraj.load_policy(run)
 
 

@@ -1,6 +1,7 @@
 """Nothing executable in a run directory (issue 14, item 1): checkpoints and approximator files
 load with ``weights_only=True``; a stored class path is checked before it is imported."""
 
+import json
 import os
 import random
 import shutil
@@ -89,18 +90,36 @@ def test_stored_class_paths_are_checked_before_they_are_imported(tmp_path):
     assert lines[2] == "NOT IMPORTED" and "Beautiful is better than ugly" not in out
 
 
-class _MyGP(ExactGP):
-    """A user's own backend (not one of the installed ones)."""
+OWN_BACKEND = "from approximators import ExactGP\n\n\nclass MyGP(ExactGP):\n    pass\n"
 
 
-def test_user_classes_load_only_when_trusted(tmp_path, monkeypatch):
-    path = _MyGP(max_iter=20).save(tmp_path / "mine.pt")
-    with pytest.raises(StoreError, match="TORCHTRAJ_TRUSTED_CLASSES"):
-        Approximator.load(path)
-    assert type(Approximator.load(path, trusted_classes=[_MyGP])) is _MyGP
-    assert type(_MyGP.load(path)) is _MyGP  # naming the class is trusting it
-    monkeypatch.setenv("TORCHTRAJ_TRUSTED_CLASSES", f"{__name__}._MyGP, other.Class")
-    assert type(Approximator.load(path)) is _MyGP
+def test_user_classes_load_only_when_trusted_or_already_imported(tmp_path):
+    (tmp_path / "own_backend.py").write_text(OWN_BACKEND)
+    script = (f"import sys\nsys.path.insert(0, {str(tmp_path)!r})\nfrom approximators import Approximator\n"
+              f"path = {str(tmp_path / 'mine.pt')!r}\nmode = sys.argv[1]\n"
+              "if mode == 'save':\n    import own_backend\n    own_backend.MyGP(max_iter=20).save(path)\n"
+              "elif mode == 'imported':\n    import own_backend\n"
+              "trusted = ['own_backend.MyGP'] if mode == 'trusted' else []\n"
+              "try:\n    kind = type(Approximator.load(path, trusted_classes=trusted)).__name__\n"
+              "except Exception as exc:\n"
+              "    kind = type(exc).__name__ + ' ' + str(exc)\n"
+              "print(kind, '|', 'own_backend' in sys.modules)\n")
+    env = {**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", str(ROOT))}
+    env.pop("TORCHTRAJ_TRUSTED_CLASSES", None)
+
+    def load(mode, **extra):
+        out = subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True,
+                             env={**env, **extra}, timeout=300)
+        return out.stdout.strip()
+
+    load("save")
+    refused = load("fresh")
+    assert refused.startswith("StoreError") and "own_backend.MyGP" in refused
+    assert "TORCHTRAJ_TRUSTED_CLASSES" in refused
+    assert refused.endswith("| False")  # refused before its module was imported
+    assert load("fresh", TORCHTRAJ_TRUSTED_CLASSES="own_backend.MyGP, other.Class") == "MyGP | True"
+    assert load("trusted") == "MyGP | True"
+    assert load("imported") == "MyGP | True"  # a module the process imported itself runs nothing new
 
 
 def test_builtin_filters_load_and_approximator_files_hold_plain_data(tmp_path):
@@ -142,3 +161,19 @@ def test_old_runs_still_give_their_policy_and_refuse_to_resume_clearly(tmp_path)
     shutil.copy(OLD_RUN / "checkpoint.pt", run / "checkpoint.pt")  # numpy RNG tuples: not plain data
     with pytest.raises(StoreError, match=r"checkpoint\.pt.*cannot be resumed: start a new run directory"):
         _tiny_loop(run).run()
+
+
+def test_a_system_class_path_in_run_json_is_checked_before_it_is_imported(tmp_path):
+    from torchtraj.io import json_with_digest
+
+    run = tmp_path / "run"
+    _tiny_loop(run).run()
+    info = json.loads((run / "run.json").read_text())
+    forged = {**info, "system": {"class_path": "this.Nope", "init_args": {}}}
+    (run / "run.json").write_bytes(json_with_digest(forged))  # a valid checksum: only the class is wrong
+    script = (f"import sys, torchtraj\ntry:\n    torchtraj.load_policy({str(run)!r})\nexcept Exception as exc:\n"
+              f"    print(type(exc).__name__, exc)\nprint('IMPORTED' if 'this' in sys.modules else 'NOT IMPORTED')\n")
+    env = {**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", str(ROOT))}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300).stdout
+    assert out.startswith("StoreError") and "'this.Nope' is not a built-in system" in out, out
+    assert out.splitlines()[-1] == "NOT IMPORTED" and "Beautiful is better than ugly" not in out

@@ -216,8 +216,9 @@ def json_with_digest(data: dict) -> bytes:
 
 
 def read_json_with_digest(path: str | os.PathLike, hint: str = "", required: bool = True) -> dict:
-    """Read JSON written with :func:`json_with_digest`, verifying it; a file without a digest is
-    accepted only if not ``required``.  Every problem is a :class:`StoreError` naming the file."""
+    """Read JSON written with :func:`json_with_digest`, verifying it; a file without a digest (or
+    not an object) is returned as it is only if not ``required``.  Every problem is a
+    :class:`StoreError` naming the file."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -225,9 +226,7 @@ def read_json_with_digest(path: str | os.PathLike, hint: str = "", required: boo
         raise StoreError(f"{path}: no such file{hint}") from None
     except (OSError, ValueError) as exc:
         raise StoreError(f"{path}: unreadable or truncated JSON ({exc}){hint}") from exc
-    if not isinstance(data, dict):
-        raise StoreError(f"{path}: expected a JSON object, got {type(data).__name__}{hint}")
-    if DIGEST_KEY not in data:
+    if not isinstance(data, dict) or DIGEST_KEY not in data:
         if required:
             raise StoreError(f"{path}: no checksum in the file{hint}")
         return data

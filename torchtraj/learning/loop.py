@@ -34,9 +34,11 @@ from torchtraj.errors import ConfigError, NoSuccessError, OutOfBoundsError, Shap
 from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.context import make_flow, make_rollout
 from torchtraj.learning.rundir import RunDirectory
+from torchtraj.learning.runinfo import RunInfo
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
+from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
 from torchtraj.systems import ControlSystem, system_name
 from torchtraj.threads import pinned_threads
@@ -80,13 +82,18 @@ class LearningLoop:
     ``strategy`` is one strategy or a list (combined with :class:`RoundRobin`).
     ``budget`` successful trajectories; at most ``max_failures`` failed solves (default:
     ``budget``).  ``points_per_trajectory`` data points per trajectory, evenly spaced in
-    time.  ``data_filter`` overrides the approximator's default filter.  ``seed`` is the
-    run's seed, seen by strategies that draw random numbers without a seed of their own
-    (scrambled Halton, uniform ball, Latin hypercube).  ``threads`` torch and BLAS threads
-    for the run (default 1, so that a run stores the same data whatever the machine's thread
-    setting; ``None`` leaves the process's setting).  ``point_spacing``: where along a trajectory
-    its data points lie (``"uniform"`` in time, or ``"control"``: denser where the control
-    changes fast; see :meth:`Trajectory.sample`).
+    time (``point_spacing="control"``: denser where the control changes fast; see
+    :meth:`Trajectory.sample`).  ``data_filter`` overrides the approximator's default filter.
+    ``seed`` is the run's seed, seen by strategies that draw random numbers without a seed of
+    their own (scrambled Halton, uniform ball, Latin hypercube, DAgger).  ``threads``: torch and
+    BLAS threads for the run (default 1, so that a run stores the same data whatever the
+    machine's thread setting; ``None`` leaves the process's setting).  ``handover`` (a
+    :class:`~torchtraj.simulation.Handover` or its dict) is recorded for :func:`torchtraj.load_policy`
+    and the evaluation; it does not change what the run learns.
+
+    :meth:`run` writes ``run.json`` (:class:`~torchtraj.learning.runinfo.RunInfo`, with its checksum) once the
+    directory is checked and locked, before the first iteration, so a run
+    started from Python loads like one started by the CLI or a study.
     """
 
     def __init__(self, system: ControlSystem, approximator, strategy: Strategy | list[Strategy],
@@ -94,7 +101,7 @@ class LearningLoop:
                  solver: Transcription | None = None, data_filter=None, budget: int = 30,
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
-                 logger: str = "csv", fingerprint: dict | None = None, seed: int = 0,
+                 logger: str = "csv", fingerprint: dict | None = None, handover=None, seed: int = 0,
                  threads: int | None = 1, point_spacing: str = "uniform"):
         _check_count("budget", budget, 1)
         _check_count("points_per_trajectory", points_per_trajectory, 2)
@@ -120,11 +127,19 @@ class LearningLoop:
             raise ConfigError(f"threads must be at least 1 or None, got {threads}")
         self.threads = None if threads is None else int(threads)
         self.dir = RunDirectory(run_dir)
+        self.handover = None if handover is None else Handover.from_dict(handover)
         _check_problem(self.system, self.problem)
         _check_simulation(self.simulation)
         self.fingerprint = self._fingerprint(fingerprint)
-        self.run_info: dict | None = None  # written to run.json (with its checksum) once the run is checked
         self.run_files: dict[str, bytes] = {}  # further files (e.g. config.yaml) written at the same point
+
+    def run_info(self) -> RunInfo:
+        """The record of this run (what ``run.json`` holds)."""
+        return RunInfo.of_run(self.system, self.problem, self.fingerprint, solver=self.solver_settings,
+                              approximator=self.approximator,
+                              strategies=list(getattr(self.strategy, "strategies", [self.strategy])),
+                              data_filter=self.data_filter, points_per_trajectory=self.points,
+                              handover=self.handover)
 
     # --- identity of a run -------------------------------------------------------------
     def _fingerprint(self, extra: dict | None) -> str:
@@ -218,8 +233,7 @@ class LearningLoop:
             state = self._load_state()
             store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
             trajectories = {key: store.read(key) for key in store.keys()}  # verifies every checksum
-            if self.run_info is not None:
-                self.dir.write_info_checked(self.run_info)
+            self.dir.write_info(self.run_info())  # with its checksum, once the directory is checked
             for name, data in self.run_files.items():
                 atomic_write_bytes(self.dir.root / name, data)
             result = self._iterate(state, store, trajectories)

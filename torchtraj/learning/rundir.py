@@ -1,8 +1,8 @@
 """Everything a learning run produces lives under one directory:
 
     run_dir/
-      config.yaml              resolved configuration (written by the CLI)
-      run.json                 system and problem of the run (what load_policy reads), with its checksum
+      run.json                 what the run learned for: system, problem, solver, hand-over, ... (with its checksum)
+      config.yaml              resolved configuration (written by the CLI and the study)
       trajectories/            TrajectoryStore: one file per attempt (failed solves too)
       approximators/           the approximator after every iteration (attempt_0007.pt, ...)
       approximator.pt          the latest approximator (what load_policy reads)
@@ -46,8 +46,6 @@ log = logging.getLogger("torchtraj.learning")
 CHECKPOINT_FORMAT = "torchtraj-checkpoint"
 CHECKPOINT_VERSION = 2
 _ATTEMPT_FILE = re.compile(r"^attempt_(\d{4,})\.pt$")
-#: keys run.json must hold (what load_policy needs)
-RUN_INFO_KEYS = ("system", "system_config", "problem")
 
 
 def file_sha256(path: Path) -> str:
@@ -163,20 +161,6 @@ class RunDirectory:
         return read_json_with_digest(path, "; restore it from a backup or run `torchtraj fit` on the run again",
                                      required=required)
 
-    def write_info_checked(self, info: dict) -> None:
-        """``run.json`` with its checksum."""
-        self.write_json(self.info, info)
-
-    def read_info_checked(self) -> dict:
-        """``run.json``, verified (its checksum, when it has one, and the keys load_policy needs)."""
-        if not self.info.is_file():
-            raise StoreError(f"{self.info}: not a torchtraj run directory (no run.json)")
-        info = self.read_json(self.info, required=False)
-        missing = [k for k in RUN_INFO_KEYS if k not in info]
-        if missing:
-            raise StoreError(f"{self.info}: lacks {missing}; rerun `torchtraj fit` on the run to rewrite it")
-        return info
-
     # --- log --------------------------------------------------------------------------
     def write_log(self, records: list[dict]) -> None:
         if not records:
@@ -189,3 +173,21 @@ class RunDirectory:
         writer.writeheader()
         writer.writerows(records)
         atomic_write_bytes(self.log, buffer.getvalue().encode())
+
+    # --- run.json: the run's record (torchtraj.learning.runinfo) --------------------------
+    def write_info(self, info) -> None:
+        """Write ``run.json`` from a :class:`~torchtraj.learning.runinfo.RunInfo`, with its checksum
+        (``"sha256"``: SHA-256 of the canonical JSON of every other key)."""
+        self.write_json(self.info, info.to_dict())
+
+    def read_info(self):
+        """The :class:`~torchtraj.learning.runinfo.RunInfo` of this run (current and 0.1.0 formats),
+        its checksum verified (files of torchtraj 0.1.0 have none and are read as they are).
+
+        Raises :class:`StoreError` naming ``run.json`` if there is none, it is truncated or
+        edited, or it is not a run record."""
+        from torchtraj.learning.runinfo import RunInfo
+
+        if not self.info.is_file():
+            raise StoreError(f"{self.info}: not a torchtraj run directory (no run.json)")
+        return RunInfo.from_dict(self.read_json(self.info, required=False), str(self.info))
