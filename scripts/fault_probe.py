@@ -177,6 +177,16 @@ def main() -> None:
         ok = "StoreError" in out and "clean" in out and "Beautiful" not in out
         record("code execution", f"stored {where} 'this.Nope'", "clear error" if ok else "silent failure")
 
+    run = copy_of(reference, tmp, "forged_system")
+    info = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_bytes(torchtraj.io.json_with_digest({**info, "system": {"class_path": "this.Nope",
+                                                                                     "init_args": {}}}))
+    script = (f"import sys, torchtraj\ntry:\n    torchtraj.load_policy({str(run)!r})\nexcept Exception as e:\n"
+              "    print(type(e).__name__)\nprint('imported' if 'this' in sys.modules else 'clean')\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=os.environ).stdout
+    ok = "StoreError" in out and "clean" in out and "Beautiful" not in out
+    record("code execution", "run.json system 'this.Nope' (valid checksum)", "clear error" if ok else "silent failure")
+
     # --- corruption -------------------------------------------------------------------------------
     for s in range(30):
         path = tmp / f"flip_{s}.pt"
