@@ -93,33 +93,31 @@ def test_stored_class_paths_are_checked_before_they_are_imported(tmp_path):
 OWN_BACKEND = "from approximators import ExactGP\n\n\nclass MyGP(ExactGP):\n    pass\n"
 
 
-def test_user_classes_load_only_when_trusted_or_already_imported(tmp_path):
+def test_user_classes_load_only_when_trusted_or_already_imported(tmp_path, monkeypatch):
     (tmp_path / "own_backend.py").write_text(OWN_BACKEND)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import own_backend
+
+    own_backend.MyGP(max_iter=20).save(tmp_path / "mine.pt")
     script = (f"import sys\nsys.path.insert(0, {str(tmp_path)!r})\nfrom approximators import Approximator\n"
-              f"path = {str(tmp_path / 'mine.pt')!r}\nmode = sys.argv[1]\n"
-              "if mode == 'save':\n    import own_backend\n    own_backend.MyGP(max_iter=20).save(path)\n"
-              "elif mode == 'imported':\n    import own_backend\n"
-              "trusted = ['own_backend.MyGP'] if mode == 'trusted' else []\n"
-              "try:\n    kind = type(Approximator.load(path, trusted_classes=trusted)).__name__\n"
-              "except Exception as exc:\n"
-              "    kind = type(exc).__name__ + ' ' + str(exc)\n"
-              "print(kind, '|', 'own_backend' in sys.modules)\n")
+              f"path = {str(tmp_path / 'mine.pt')!r}\n"
+              "for trusted in ([], ['own_backend.MyGP'], []):  # refused, trusted, then already imported\n"
+              "    try:\n        kind = type(Approximator.load(path, trusted_classes=trusted)).__name__\n"
+              "    except Exception as exc:\n        kind = type(exc).__name__ + ' ' + str(exc)\n"
+              "    print(kind, '|', 'own_backend' in sys.modules)\n")
     env = {**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", str(ROOT))}
     env.pop("TORCHTRAJ_TRUSTED_CLASSES", None)
 
-    def load(mode, **extra):
-        out = subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True,
-                             env={**env, **extra}, timeout=300)
-        return out.stdout.strip()
+    def load(**extra):
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env={**env, **extra},
+                             timeout=300)
+        return out.stdout.strip().splitlines()
 
-    load("save")
-    refused = load("fresh")
+    refused, trusted, imported = load()
     assert refused.startswith("StoreError") and "own_backend.MyGP" in refused
-    assert "TORCHTRAJ_TRUSTED_CLASSES" in refused
-    assert refused.endswith("| False")  # refused before its module was imported
-    assert load("fresh", TORCHTRAJ_TRUSTED_CLASSES="own_backend.MyGP, other.Class") == "MyGP | True"
-    assert load("trusted") == "MyGP | True"
-    assert load("imported") == "MyGP | True"  # a module the process imported itself runs nothing new
+    assert "TORCHTRAJ_TRUSTED_CLASSES" in refused and refused.endswith("| False")  # refused before import
+    assert trusted == imported == "MyGP | True"  # a module the process imported itself runs nothing new
+    assert load(TORCHTRAJ_TRUSTED_CLASSES="own_backend.MyGP, other.Class")[0] == "MyGP | True"
 
 
 def test_builtin_filters_load_and_approximator_files_hold_plain_data(tmp_path):
