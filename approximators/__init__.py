@@ -3,7 +3,8 @@
 ``Approximator`` maps states ``(n, n_x)`` to a ``Posterior`` over controls
 ``(n, n_u)`` (mean and epistemic variance).  Backends: ``ExactGP`` (GPyTorch),
 ``MCDropoutMLP`` and ``DeepEnsemble`` (Lightning).  Filters for the training
-data live in :mod:`approximators.filters`.
+data live in :mod:`approximators.filters`.  Every component is named by its class path
+(``approximators.ExactGP``, ``approximators.filters.QRFilter``) in configs and saved files.
 """
 
 from approximators.base import Approximator, FitReport, UpdateReport
@@ -16,17 +17,13 @@ from approximators.filters import (
     KeepAll,
     PivotedCholeskyFilter,
     QRFilter,
-    make_filter,
 )
 from approximators.gp import ExactGP
 from approximators.mc_dropout import MCDropoutMLP
-from approximators.posterior import Posterior
-
-BACKENDS = {"gp": ExactGP, "mc_dropout": MCDropoutMLP, "ensemble": DeepEnsemble}
+from approximators.posterior import Posterior, SamplePosterior
 
 __all__ = [
     "Approximator",
-    "BACKENDS",
     "DataFilter",
     "DeepEnsemble",
     "DistanceFilter",
@@ -37,8 +34,8 @@ __all__ = [
     "MCDropoutMLP",
     "PivotedCholeskyFilter",
     "Posterior",
+    "SamplePosterior",
     "QRFilter",
     "TrainingDataModule",
     "UpdateReport",
-    "make_filter",
 ]

@@ -97,6 +97,7 @@ class Approximator(ABC):
         self._fitted = False
         self._n_fits = 0
         self._device = torch.device("cpu")
+        self._active_generator: torch.Generator | None = None
 
     # ------------------------------------------------------------------ backend hooks
     @abstractmethod
@@ -108,10 +109,12 @@ class Approximator(ABC):
         """Fit on standardised ``xn (N, n_x)``, ``un (N, n_u)``; ``warm`` if fitted before."""
 
     @abstractmethod
-    def _posterior(self, xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, Any]:
-        """Standardised ``xn (n, n_x)`` -> ``(mean (n, n_u), var (n, n_u), sampler or None)``.
+    def _posterior(self, xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, Any] | Posterior:
+        """Standardised ``xn (n, n_x)`` -> ``(mean (n, n_u), var (n, n_u), sampler or None)``, or a
+        :class:`Posterior` in standardised units (e.g. a :class:`SamplePosterior` of function draws).
 
-        The sampler maps ``num`` to standardised samples ``(num, n, n_u)``.
+        The sampler maps ``num`` to standardised samples ``(num, n, n_u)``, drawing with
+        :attr:`_active_generator` (``None``: the global RNG), fresh on every call.
         """
 
     def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
@@ -268,21 +271,34 @@ class Approximator(ABC):
         return UpdateReport(result, report)
 
     def posterior(self, x, *, grad: bool = False) -> Posterior:
-        """Posterior at ``x (n, n_x)``: ``mean``, ``variance (n, n_u)`` in output units, dtype/device of ``x``."""
+        """Posterior at ``x (n, n_x)``: ``mean``, ``variance (n, n_u)`` in output units, dtype/device of ``x``;
+        ``rsample(sample_shape, generator)`` draws ``sample_shape x n x n_u`` afresh on every call
+        (BoTorch's conventions, :mod:`approximators.posterior`)."""
         xn, dtype, device = self._prepare_input(x)
         with torch.set_grad_enabled(grad):
-            mean, var, sampler = self._posterior(xn)
-            mean = self._u_norm.inverse(mean).to(dtype)
-            var = self._u_norm.inverse_variance(var.clamp_min(0.0)).to(dtype)
-        wrapped = None
-        if sampler is not None:
+            result = self._posterior(xn)
+            if isinstance(result, Posterior):
+                standardised = result
+            else:  # (mean, var, sampler(num) or None): a Gaussian-process-like backend
+                mean, var, sampler = result
+                standardised = Posterior(mean, var, None if sampler is None else self._with_generator(sampler))
             u_norm = self._u_norm
+            standardised.grad = grad
+            return standardised.mapped(lambda v: u_norm.inverse(v).to(dtype),
+                                       lambda v: u_norm.inverse_variance(v.clamp_min(0.0)).to(dtype))
 
-            def wrapped(num: int) -> torch.Tensor:
-                with torch.set_grad_enabled(grad):
-                    return u_norm.inverse(sampler(num)).to(dtype)
+    def _with_generator(self, sampler):
+        """``sampler(num)`` -> ``sampler(num, generator)``: the generator of the draw in progress is
+        :attr:`_active_generator` while it runs (``None``: the global RNG)."""
 
-        return Posterior(mean, var, wrapped)
+        def draw(num: int, generator: torch.Generator | None) -> torch.Tensor:
+            self._active_generator = generator
+            try:
+                return sampler(num)
+            finally:
+                self._active_generator = None
+
+        return draw
 
     def predict_mean(self, x, *, grad: bool = False) -> torch.Tensor:
         """Posterior mean ``(n, n_u)`` at ``x (n, n_x)``: the policy; no autograd graph unless ``grad``."""
@@ -290,8 +306,21 @@ class Approximator(ABC):
         with torch.set_grad_enabled(grad):
             return self._u_norm.inverse(self._predict_mean(xn)).to(dtype)
 
-    def to(self, device) -> Approximator:
-        """Move the approximator (data, normalisers, model) to ``device``; returns ``self``."""
+    def to(self, device=None, dtype: torch.dtype | str | None = None) -> Approximator:
+        """Move the approximator (data, normalisers, model) to ``device`` and/or compute in ``dtype``
+        (``torch.float32`` / ``"float64"``, the constructor's ``dtype``); returns ``self``.
+        Like ``torch.nn.Module.to``: ``approx.to("cuda")``, ``approx.to(dtype=torch.float32)``."""
+        if isinstance(device, (torch.dtype, str)) and str(device).replace("torch.", "") in _DTYPES:
+            device, dtype = None, device  # approx.to(torch.float32)
+        if dtype is not None:
+            name = str(dtype).replace("torch.", "")
+            parse_dtype(name)
+            if name != self.dtype:
+                state = self.state_dict()
+                state["config"] = {**state["config"], "dtype": name}
+                self.load_state_dict(state)  # rebuilt in the new dtype (on this device)
+        if device is None:
+            return self
         device = torch.device(device)
         if self._x_train is not None:
             self._x_train, self._u_train = self._x_train.to(device), self._u_train.to(device)
@@ -336,8 +365,8 @@ class Approximator(ABC):
         if state["fitted"]:
             self._x_train = state["x_train"].to(self._dtype)
             self._u_train = state["u_train"].to(self._dtype)
-            self._x_norm = Standardizer.from_state(state["x_norm"])
-            self._u_norm = Standardizer.from_state(state["u_norm"])
+            self._x_norm = Standardizer.from_state(state["x_norm"]).to(dtype=self._dtype)
+            self._u_norm = Standardizer.from_state(state["u_norm"]).to(dtype=self._dtype)
             self._load_model_state(state["model"])
             self._fitted = True
             self._after_fit()

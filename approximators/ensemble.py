@@ -8,6 +8,7 @@ import torch
 
 from approximators.filters import DataFilter
 from approximators.neural import NeuralApproximator
+from approximators.posterior import SamplePosterior
 from torchtraj.errors import ConfigError
 
 
@@ -58,12 +59,6 @@ class DeepEnsemble(NeuralApproximator):
     def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
         return self._net(xn).mean(dim=0)
 
-    def _posterior(self, xn: torch.Tensor):
-        out = self._net(xn)  # (E, n, n_u)
-        gen = torch.Generator().manual_seed(self.seed + 1)
-
-        def sampler(num: int) -> torch.Tensor:
-            idx = torch.randint(self.n_members, (num,), generator=gen).to(out.device)
-            return out[idx]
-
-        return out.mean(dim=0), out.var(dim=0, correction=1), sampler
+    def _posterior(self, xn: torch.Tensor) -> SamplePosterior:
+        """The members' outputs ``(E, n, n_u)`` as function draws; ``rsample`` picks members."""
+        return SamplePosterior(self._net(xn))

@@ -259,21 +259,6 @@ class PivotedCholeskyFilter(_KernelFilter):
     _columns = staticmethod(pivoted_cholesky_columns)
 
 
-FILTERS: dict[str, type[DataFilter]] = {
-    "none": KeepAll,
-    "distance": DistanceFilter,
-    "qr": QRFilter,
-    "pivoted_cholesky": PivotedCholeskyFilter,
-}
-
-
-def make_filter(name: str, **kwargs: Any) -> DataFilter:
-    """Build a filter by short name (``none``, ``distance``, ``qr``, ``pivoted_cholesky``)."""
-    if name not in FILTERS:
-        raise ConfigError(f"unknown filter {name!r}; choose one of {sorted(FILTERS)}")
-    return FILTERS[name](**kwargs)
-
-
 def filter_from_config(config: dict[str, Any]) -> DataFilter:
     """Inverse of :meth:`DataFilter.to_config`."""
     if not isinstance(config, dict) or "class_path" not in config:

@@ -320,7 +320,7 @@ class ExactGP(Approximator):
                 Lc, info = torch.linalg.cholesky_ex(cov + jitter * eye)
                 if not bool((info > 0).any()):
                     break
-            gen = torch.Generator(device=xn.device).manual_seed(self.seed + 1)
+            gen = self._active_generator  # the caller's generator, else the global RNG: fresh draws
             eps = torch.randn((num, n_out, xn.shape[0], 1), generator=gen, dtype=xn.dtype, device=xn.device)
             draws = (Lc @ eps).squeeze(-1)  # (num, n_out, n)
         return draws.transpose(-1, -2) + mean

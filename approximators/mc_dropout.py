@@ -8,6 +8,7 @@ import torch
 
 from approximators.filters import DataFilter
 from approximators.neural import NeuralApproximator
+from approximators.posterior import SamplePosterior
 from torchtraj.errors import ConfigError
 
 CHUNK = 1024  # states per batch of MC passes
@@ -97,16 +98,13 @@ class MCDropoutMLP(NeuralApproximator):
             return self._net(xn)[0]
         return torch.cat([self._passes(c).mean(dim=0) for c in xn.split(CHUNK)])
 
-    def _posterior(self, xn: torch.Tensor):
-        means, variances = [], []
-        for chunk in xn.split(CHUNK):  # bounds the (T, chunk, width) activations
-            out = self._passes(chunk)
-            means.append(out.mean(dim=0))
-            variances.append(out.var(dim=0, correction=1))
-        gen = torch.Generator().manual_seed(self.seed + 1)
+    def _posterior(self, xn: torch.Tensor) -> SamplePosterior:
+        """The fixed-mask passes as function draws; ``rsample`` draws fresh masks."""
+        # chunks bound the (T, chunk, width) activations
+        values = torch.cat([self._passes(chunk) for chunk in xn.split(CHUNK)], dim=1)
         net = self._net
 
-        def sampler(num: int) -> torch.Tensor:
-            return net(xn, masks=net.sample_masks(num, gen))
+        def draw(num: int, generator: torch.Generator | None) -> torch.Tensor:
+            return net(xn, masks=net.sample_masks(num, generator))
 
-        return torch.cat(means), torch.cat(variances), sampler
+        return SamplePosterior(values, draw)

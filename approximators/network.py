@@ -82,12 +82,13 @@ class MLPNetwork(nn.Module):
             out = out.expand(self.members, *out.shape[1:])
         return out
 
-    def sample_masks(self, num: int, generator: torch.Generator) -> list[torch.Tensor]:
+    def sample_masks(self, num: int, generator: torch.Generator | None) -> list[torch.Tensor]:
         """``depth`` Bernoulli(1 - dropout) masks of shape ``(num, 1, width)``."""
         p = self.weight_like()
+        # drawn in float64 whatever the network's dtype: the same masks after .to(dtype=...)
         return [
-            torch.bernoulli(torch.full((num, 1, self.width), 1.0 - self.dropout, dtype=p.dtype), generator=generator)
-            .to(p.device)
+            torch.bernoulli(torch.full((num, 1, self.width), 1.0 - self.dropout, dtype=torch.float64),
+                            generator=generator).to(device=p.device, dtype=p.dtype)
             for _ in range(self.depth)
         ]
 

@@ -9,8 +9,9 @@ Subclass :class:`ApproximatorContract` in a ``Test*`` class and supply
 
 The suite fits each backend once on a smooth 6-D -> 3-D function (cached per
 class) and checks shapes, dtype/device, variance behaviour, accuracy,
-gradients, determinism, (de)serialisation (also in a fresh process) and
-typed errors on bad input.
+gradients, determinism, (de)serialisation (also in a fresh process), the sampling
+conventions (BoTorch's ``rsample(sample_shape)``, fresh draws, ``generator``), ``.to(device, dtype)``
+and typed errors on bad input.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import torch
 
 from approximators.base import Approximator
 from approximators.filters import KeepAll
+from approximators.posterior import SamplePosterior
 from torchtraj.errors import DTypeError, NonFiniteError, NotFittedError, ShapeError, StoreError
 
 N_X, N_U = 6, 3
@@ -163,6 +165,49 @@ class ApproximatorContract:
         assert post.mean.device.type == device and post.variance.device.type == device
         assert approx.predict_mean(x.to(device)).device.type == device
         torch.testing.assert_close(post.mean.cpu(), self.fitted().posterior(x).mean, rtol=1e-9, atol=1e-9)
+
+    def test_to_moves_dtype_like_a_module(self):
+        approx = self.copy_of_fitted()
+        x, _ = make_data(10, seed=17)
+        ref = approx.predict_mean(x)
+        assert approx.to(dtype=torch.float32) is approx and approx.dtype == "float32"
+        assert approx.config()["dtype"] == "float32" and approx.n_train == self.n_train
+        # single precision (a GP's Cholesky factor of a nearly noise-free kernel matrix above all)
+        torch.testing.assert_close(approx.predict_mean(x), ref, rtol=0.0, atol=1e-2)
+        approx.to("cpu", torch.float64)  # the float32 round trip rounded the stored data, as a module's
+        assert approx.dtype == "float64" and approx.predict_mean(x).dtype == torch.float64
+        torch.testing.assert_close(approx.predict_mean(x), ref, rtol=0.0, atol=1e-2)
+        same = self.copy_of_fitted()
+        assert torch.equal(same.to(torch.float64).predict_mean(x), ref)  # no-op: already float64
+
+    # ------------------------------------------------------------------ sampling (BoTorch's conventions)
+    def test_posterior_follows_botorch_conventions(self):
+        approx = self.fitted()
+        x, _ = make_data(5, seed=18)
+        post = approx.posterior(x)
+        assert post.device == x.device and post.dtype == x.dtype
+        assert post._extended_shape(torch.Size([2, 3])) == torch.Size([2, 3, 5, N_U])
+        assert post.rsample(torch.Size([2, 3])).shape == (2, 3, 5, N_U)
+        assert post.rsample().shape == (1, 5, N_U)
+        assert post.sample((4,)).shape == (4, 5, N_U) and not post.sample((4,)).requires_grad
+        torch.testing.assert_close(post.stddev, post.variance.sqrt())
+        if isinstance(post, SamplePosterior):  # mean and variance are those of its function draws
+            torch.testing.assert_close(post.mean, post.values.mean(dim=0))
+            torch.testing.assert_close(post.variance, post.values.var(dim=0, correction=1))
+
+    def test_draws_are_fresh_on_every_call_and_reproducible_by_generator(self):
+        approx = self.fitted()
+        x, _ = make_data(5, seed=19)
+        post = approx.posterior(x)
+        first, second = post.sample((8,)), post.sample((8,))
+        assert not torch.equal(first, second)
+        assert not torch.equal(approx.posterior(x).sample((8,)), approx.posterior(x).sample((8,)))
+        again = [approx.posterior(x).sample((8,), generator=torch.Generator().manual_seed(3)) for _ in range(2)]
+        assert torch.equal(again[0], again[1])
+        torch.manual_seed(11)
+        a = post.sample((8,))
+        torch.manual_seed(11)
+        assert torch.equal(a, post.sample((8,)))
 
     # ------------------------------------------------------------------ uncertainty
     def test_variance_nonnegative_and_smaller_near_data(self):

@@ -11,7 +11,6 @@ from approximators import (
     MCDropoutMLP,
     PivotedCholeskyFilter,
     QRFilter,
-    make_filter,
 )
 from approximators.filters import filter_from_config, kernel_matrix, rbf_default_kernel
 from approximators.testing import make_data
@@ -152,7 +151,7 @@ def test_bad_input_and_config():
     with pytest.raises(ConfigError):
         DistanceFilter(min_distance=-1.0)
     with pytest.raises(ConfigError):
-        make_filter("svd")
+        filter_from_config({"class_path": "approximators.filters.SVDFilter"})
     with pytest.raises(ConfigError):
         QRFilter().select(x[:5], x[5:], kernel=3.0)
 
@@ -161,10 +160,3 @@ def test_bad_input_and_config():
 def test_config_round_trip(flt):
     again = filter_from_config(flt.to_config())
     assert type(again) is type(flt) and again.init_args() == flt.init_args()
-
-
-def test_make_filter_by_name():
-    assert isinstance(make_filter("none"), KeepAll)
-    assert make_filter("distance", min_distance=0.3).min_distance == 0.3
-    assert make_filter("qr", tol=1e-7).tol == 1e-7
-    assert isinstance(make_filter("pivoted_cholesky"), PivotedCholeskyFilter)
