@@ -1,7 +1,6 @@
-"""Run a policy on a stored test set: per-trajectory table, summary and the paper's figures.
-
-:func:`evaluate` is the function behind ``torchtraj evaluate``; :func:`evaluate_cases`
-is its core on in-memory :class:`ReferenceCase` lists.  For each reference trajectory the
+"""Simulation with metrics, the evaluation's core: :func:`evaluate_cases` on in-memory
+:class:`ReferenceCase` lists (:func:`torchtraj.evaluation.evaluate`, in
+:mod:`~torchtraj.evaluation.run`, is the function behind ``torchtraj evaluate``).  For each reference trajectory the
 closed loop starts at the reference's start state and runs
 
 - without hand-over (paper Sec. III-A/B): the learned policy until ``horizon_factor *
@@ -19,81 +18,25 @@ is held at its final value), Lagrange-cost ratio up to ``t'_sim`` (Fig. 3), succ
 
 from __future__ import annotations
 
-import json
 import math
-import os
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from torchtraj.errors import ConfigError, StoreError
+from torchtraj.errors import ConfigError
 from torchtraj.evaluation import metrics as M
-from torchtraj.evaluation.resolve import resolve, resolve_policy
-from torchtraj.io import atomic_write_text
+from torchtraj.evaluation.resolve import resolve_policy
+from torchtraj.evaluation.testset import ReferenceCase, load_testset
 from torchtraj.ocp.trajectory import Trajectory
-from torchtraj.simulation import Handover, Policy, simulate
-from torchtraj.systems import ControlSystem, system_spec
+from torchtraj.simulation import Policy, simulate
+from torchtraj.systems import ControlSystem
 
-__all__ = ["FAILURE_EVENTS", "ReferenceCase", "evaluate", "evaluate_cases", "load_testset", "resolve_policy"]
+__all__ = ["FAILURE_EVENTS", "ReferenceCase", "evaluate_cases", "load_testset", "resolve_policy"]
 
 #: events that make a run a failure whatever its closest distance
 FAILURE_EVENTS = ("left_box", "left_pi_region", "step_size_underflow", "non_finite", "max_steps")
-
-
-@dataclass(frozen=True, eq=False)
-class ReferenceCase:
-    """One reference: an optimal trajectory, its store key, distance group and start distance."""
-
-    key: str
-    trajectory: Trajectory
-    group: str = "all"
-    distance: float = math.nan
-
-
-def load_testset(testset) -> list[ReferenceCase]:
-    """Test cases from a trajectory-store directory, a ``TrajectoryStore``, or a list of
-    ``Trajectory`` / ``ReferenceCase`` objects.  Failed reference solves are dropped.
-
-    The group and distance come from the store's per-key metadata, else from
-    ``traj.settings["group"]`` / ``["distance"]``.
-    """
-    if isinstance(testset, (str, os.PathLike)):
-        from torchtraj.ocp.store import MANIFEST, TrajectoryStore
-
-        root = Path(testset)
-        if not (root / MANIFEST).is_file():
-            raise StoreError(f"{root}: not a trajectory store (no {MANIFEST}); generate it with "
-                             "`torchtraj testset` first")
-        testset = TrajectoryStore(root)
-    if hasattr(testset, "load_all") and hasattr(testset, "keys"):
-        store = testset
-        items = []
-        for key in store.keys():
-            meta = store.meta(key) if hasattr(store, "meta") else {}
-            items.append((key, store.read(key), meta))
-    else:
-        items = []
-        for i, item in enumerate(testset):
-            if isinstance(item, ReferenceCase):
-                items.append((item.key, item.trajectory, {"group": item.group, "distance": item.distance}))
-            elif isinstance(item, Trajectory):
-                items.append((f"traj-{i:04d}", item, {}))
-            else:
-                raise ConfigError(f"test set item {i} is a {type(item).__name__}, not a Trajectory")
-    cases = []
-    for key, traj, meta in items:
-        if not traj.success or traj.t.shape[0] < 2:
-            continue
-        group = meta.get("group", traj.settings.get("group", "all"))
-        distance = meta.get("distance", traj.settings.get("distance", math.nan))
-        cases.append(ReferenceCase(key, traj, str(group), float(distance)))
-    if not cases:
-        raise StoreError("the test set holds no successful reference trajectory")
-    return cases
 
 
 def _reference_lagrange(traj: Trajectory, problem) -> float:
@@ -213,107 +156,3 @@ def evaluate_cases(
     return pd.DataFrame(rows), rollouts
 
 
-def evaluate(
-    policy: str | Policy,
-    testset: Path | str,
-    out_dir: Path | str = Path("evaluation"),
-    system: ControlSystem | str | None = None,
-    system_config: dict | None = None,
-    problem: dict | None = None,
-    handover: bool = False,
-    handover_settings: Handover | str | None = None,
-    c_in: float | None = None,
-    c_out: float | None = None,
-    exit_distance: str | None = None,
-    on_exit: str | None = None,
-    c_succ: float = M.C_SUCC,
-    reach_tol: float = M.REACH_TOL,
-    horizon_factor: float = 3.0,
-    handover_horizon: float = 10.0,
-    method: str = "dopri5",
-    rtol: float = 1e-8,
-    atol: float = 1e-9,
-    step_size: float = 1e-3,
-    n_grid: int = 1001,
-    nmse_points: int = 100,
-    batch_size: int = 100,
-    limit: int | None = None,
-    n_plot: int = 5,
-    label: str | None = None,
-    progress: bool = True,
-) -> dict:
-    """Evaluate ``policy`` on the test set at ``testset`` and write the results to ``out_dir``.
-
-    Args:
-        policy: a run directory, an entry point ``"package.module:attribute"`` (a Policy, an
-            approximator with ``predict_mean``, a trained policy, or a factory of one), or a Policy.
-        testset: a trajectory-store directory (e.g. from ``torchtraj testset``).
-        out_dir: where ``per_trajectory.csv``, ``summary.json`` and the figures go.
-        system, system_config: the system (an alias, a class path or class_path/init_args) and its
-            constructor arguments.  A run directory brings its own: then they override it, and
-            another system class than the run's is a ConfigError.
-        problem: overrides of the run's problem (or of the system's default problem).
-        handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
-        handover_settings: hand-over settings (a dict or a YAML file; default: the run's, else scaled
-            to the system); ``c_in``, ``c_out``, ``exit_distance`` (``"state"``, the paper:
-            ``||x - x_goal|| > c_out`` ends the run, or ``"joints"``) and ``on_exit`` (``"fail"`` or
-            ``"switch_back"``) override single settings.
-        c_succ: success threshold; reach_tol: goal ball.
-        horizon_factor: horizon in units of the reference's ``t_f`` (no hand-over).
-        handover_horizon: horizon in seconds with hand-over.
-        method, rtol, atol, step_size: integrator (``"dopri5"`` or fixed-step ``"rk4"``).
-        n_grid, nmse_points: output-grid points over the horizon; common-grid points for eq. 15.
-        batch_size: trajectories simulated together; the table is rewritten after each batch.
-        limit: evaluate only the first ``limit`` test trajectories.
-        n_plot: trajectories drawn in joint space and Cartesian space.
-        label: name of this policy in the figures (default: ``out_dir``'s name).
-
-    Returns the summary (also written to ``summary.json``).
-    """
-    from torchtraj.evaluation import plots
-
-    if system_config and system is None:
-        raise ConfigError("system_config given without system")
-    if system_config:
-        system = {"class_path": system, "init_args": dict(system_config)} if isinstance(system, str) else system
-        if not isinstance(system, dict):
-            raise ConfigError("system_config goes with a system name or class path, not an instance")
-    resolved = resolve(policy, system, problem, handover, handover_settings, c_in=c_in, c_out=c_out,
-                       exit_distance=exit_distance, on_exit=on_exit)
-    model, problem, closed_loop = resolved.system, resolved.problem, resolved.closed_loop
-    cases = load_testset(testset)
-    if limit is not None:
-        cases = cases[: int(limit)]
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    table_path = out / "per_trajectory.csv"
-    label = label or out.name
-
-    def save(table: pd.DataFrame) -> None:
-        atomic_write_text(table_path, table.to_csv(index=False))
-
-    table, rollouts = evaluate_cases(
-        closed_loop, cases, model, problem, handover=handover, horizon_factor=horizon_factor,
-        handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size,
-        c_succ=c_succ, reach_tol=reach_tol, n_grid=n_grid, nmse_points=nmse_points,
-        batch_size=batch_size, keep_rollouts=n_plot, progress=progress, on_batch=save)
-    save(table)
-    summary = M.summarize(table)
-    summary["settings"] = {
-        "policy": policy if isinstance(policy, str) else type(policy).__name__,
-        "testset": str(testset), "system": system_spec(model), "problem": problem.to_dict(),
-        "handover": handover,
-        "handover_settings": None if resolved.handover is None else resolved.handover.to_dict(),
-        "c_succ": c_succ, "reach_tol": reach_tol,
-        "horizon_factor": horizon_factor, "handover_horizon": handover_horizon, "method": method,
-        "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,
-        "nmse_points": nmse_points, "label": label, "n_cases": len(cases),
-    }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
-    plots.plot_fig2({label: table}, out / "fig2_evaluation.png")
-    plots.plot_fig3({label: table}, out / "fig3_evaluation.png")
-    if rollouts:
-        plots.plot_joint_space(rollouts, model, out / "trajectories_joint_space.png")
-        if hasattr(model, "end_effector"):
-            plots.plot_tip_path(rollouts, model, out / "tip_path_cartesian.png")
-    return summary

@@ -1,0 +1,127 @@
+"""``torchtraj evaluate``: resolve the policy, simulate it on a stored test set, write the files and
+figures (the evaluation's last job; the others live in :mod:`~torchtraj.evaluation.testset`,
+:mod:`~torchtraj.evaluation.resolve` and :mod:`~torchtraj.evaluation.evaluate`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from torchtraj.errors import ConfigError
+from torchtraj.evaluation import metrics as M
+from torchtraj.evaluation.evaluate import evaluate_cases
+from torchtraj.evaluation.resolve import resolve
+from torchtraj.evaluation.testset import load_testset
+from torchtraj.io import atomic_write_text
+from torchtraj.simulation import Handover, Policy
+from torchtraj.systems import ControlSystem, system_spec
+
+__all__ = ["evaluate"]
+
+
+def evaluate(
+    policy: str | Policy,
+    testset: Path | str,
+    out_dir: Path | str = Path("evaluation"),
+    system: ControlSystem | str | None = None,
+    system_config: dict | None = None,
+    problem: dict | None = None,
+    handover: bool = False,
+    handover_settings: Handover | str | None = None,
+    c_in: float | None = None,
+    c_out: float | None = None,
+    exit_distance: str | None = None,
+    on_exit: str | None = None,
+    c_succ: float = M.C_SUCC,
+    reach_tol: float = M.REACH_TOL,
+    horizon_factor: float = 3.0,
+    handover_horizon: float = 10.0,
+    method: str = "dopri5",
+    rtol: float = 1e-8,
+    atol: float = 1e-9,
+    step_size: float = 1e-3,
+    n_grid: int = 1001,
+    nmse_points: int = 100,
+    batch_size: int = 100,
+    limit: int | None = None,
+    n_plot: int = 5,
+    label: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Evaluate ``policy`` on the test set at ``testset`` and write the results to ``out_dir``.
+
+    Args:
+        policy: a run directory, an entry point ``"package.module:attribute"`` (a Policy, an
+            approximator with ``predict_mean``, a trained policy, or a factory of one), or a Policy.
+        testset: a trajectory-store directory (e.g. from ``torchtraj testset``).
+        out_dir: where ``per_trajectory.csv``, ``summary.json`` and the figures go.
+        system, system_config: the system (an alias, a class path or class_path/init_args) and its
+            constructor arguments.  A run directory brings its own: then they override it, and
+            another system class than the run's is a ConfigError.
+        problem: overrides of the run's problem (or of the system's default problem).
+        handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
+        handover_settings: hand-over settings (a dict or a YAML file; default: the run's, else scaled
+            to the system); ``c_in``, ``c_out``, ``exit_distance`` (``"state"``, the paper:
+            ``||x - x_goal|| > c_out`` ends the run, or ``"joints"``) and ``on_exit`` (``"fail"`` or
+            ``"switch_back"``) override single settings.
+        c_succ: success threshold; reach_tol: goal ball.
+        horizon_factor: horizon in units of the reference's ``t_f`` (no hand-over).
+        handover_horizon: horizon in seconds with hand-over.
+        method, rtol, atol, step_size: integrator (``"dopri5"`` or fixed-step ``"rk4"``).
+        n_grid, nmse_points: output-grid points over the horizon; common-grid points for eq. 15.
+        batch_size: trajectories simulated together; the table is rewritten after each batch.
+        limit: evaluate only the first ``limit`` test trajectories.
+        n_plot: trajectories drawn in joint space and Cartesian space.
+        label: name of this policy in the figures (default: ``out_dir``'s name).
+
+    Returns the summary (also written to ``summary.json``).
+    """
+    from torchtraj.evaluation import plots
+
+    if system_config and system is None:
+        raise ConfigError("system_config given without system")
+    if system_config:
+        system = {"class_path": system, "init_args": dict(system_config)} if isinstance(system, str) else system
+        if not isinstance(system, dict):
+            raise ConfigError("system_config goes with a system name or class path, not an instance")
+    resolved = resolve(policy, system, problem, handover, handover_settings, c_in=c_in, c_out=c_out,
+                       exit_distance=exit_distance, on_exit=on_exit)
+    model, problem, closed_loop = resolved.system, resolved.problem, resolved.closed_loop
+    cases = load_testset(testset)
+    if limit is not None:
+        cases = cases[: int(limit)]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    table_path = out / "per_trajectory.csv"
+    label = label or out.name
+
+    def save(table: pd.DataFrame) -> None:
+        atomic_write_text(table_path, table.to_csv(index=False))
+
+    table, rollouts = evaluate_cases(
+        closed_loop, cases, model, problem, handover=handover, horizon_factor=horizon_factor,
+        handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size,
+        c_succ=c_succ, reach_tol=reach_tol, n_grid=n_grid, nmse_points=nmse_points,
+        batch_size=batch_size, keep_rollouts=n_plot, progress=progress, on_batch=save)
+    save(table)
+    summary = M.summarize(table)
+    summary["settings"] = {
+        "policy": policy if isinstance(policy, str) else type(policy).__name__,
+        "testset": str(testset), "system": system_spec(model), "problem": problem.to_dict(),
+        "handover": handover,
+        "handover_settings": None if resolved.handover is None else resolved.handover.to_dict(),
+        "c_succ": c_succ, "reach_tol": reach_tol,
+        "horizon_factor": horizon_factor, "handover_horizon": handover_horizon, "method": method,
+        "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,
+        "nmse_points": nmse_points, "label": label, "n_cases": len(cases),
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
+    plots.plot_fig2({label: table}, out / "fig2_evaluation.png")
+    plots.plot_fig3({label: table}, out / "fig3_evaluation.png")
+    if rollouts:
+        plots.plot_joint_space(rollouts, model, out / "trajectories_joint_space.png")
+        if hasattr(model, "end_effector"):
+            plots.plot_tip_path(rollouts, model, out / "tip_path_cartesian.png")
+    return summary
