@@ -33,6 +33,7 @@ def kernel_env(tmp_path_factory):
 def test_there_are_notebooks():
     names = [p.name for p in NOTEBOOKS]
     assert "01_system_and_optimal_trajectory.ipynb" in names and "02_strategies.ipynb" in names
+    assert "04_your_own_system.ipynb" in names
 
 
 def test_notebooks_are_stored_without_outputs():
@@ -46,6 +47,8 @@ def test_notebooks_are_stored_without_outputs():
 def test_notebook_runs(path, kernel_env, tmp_path, monkeypatch):
     monkeypatch.setenv("JUPYTER_PATH", str(kernel_env))
     monkeypatch.setenv("TORCHTRAJ_NOTEBOOK_OUT", str(tmp_path / "out"))
+    monkeypatch.setenv("TORCHTRAJ_NOTEBOOK_BUDGET", "3")  # 04: a tiny learning run
+    monkeypatch.setenv("TORCHTRAJ_NOTEBOOK_TESTSET", "3")
     nb = nbformat.read(path, as_version=4)
     # first, prove the kernel is this interpreter (its packages, this checkout)
     check = (f"import sys, os\nassert sys.executable == {sys.executable!r}, sys.executable\n"

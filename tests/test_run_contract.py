@@ -95,7 +95,9 @@ def test_own_system_through_testset_fit_evaluate_and_load_policy(tmp_path, own_s
     summary = json.loads((out / "summary.json").read_text())
     assert summary["settings"]["system"] == info.system
     assert summary["settings"]["n_cases"] == 4
-    assert summary["settings"]["handover_settings"]["c_in"] is None  # scaled to the system at build time
+    # scaled to the system: 3 % of the position half-width 5, c_out four times that; the position declared
+    used = summary["settings"]["handover_settings"]
+    assert used["c_in"] == pytest.approx(0.15) and used["c_out"] == pytest.approx(0.6) and used["joint_indices"] == [0]
 
     policy = torchtraj.load_policy(run)
     assert type(policy.system).__name__ == "DampedMass" and policy.system.damping == 0.3

@@ -106,7 +106,7 @@ def resolve(policy, system=None, problem=None, handover: bool = False,
             if handover and not isinstance(policy, SwitchedPolicy):
                 used = Handover.from_dict(settings).replace(**overrides)
                 policy = used.build(system, policy, problem.x_goal, problem.u_goal)
-            return ResolvedPolicy(policy, system, problem, used, source)
+            return ResolvedPolicy(policy, system, problem, _as_built(used, policy), source)
         trained = TrainedPolicy(policy, system, problem, settings)
     elif hasattr(policy, "closed_loop"):  # a trained-policy-like object of the user's
         trained = policy
@@ -115,7 +115,15 @@ def resolve(policy, system=None, problem=None, handover: bool = False,
                           "an approximator with predict_mean, or a trained policy")
     closed = trained.closed_loop(handover=handover, **(overrides if handover else {}))
     used = trained.handover.replace(**overrides) if handover and hasattr(trained, "handover") else None
-    return ResolvedPolicy(closed, trained.system, trained.problem, used, source)
+    return ResolvedPolicy(closed, trained.system, trained.problem, _as_built(used, closed), source)
+
+
+def _as_built(settings: Handover | None, closed: Policy) -> Handover | None:
+    """The settings with the radii and integrated positions the hand-over was built with
+    (defaults resolved for the system), for the record."""
+    if settings is None or not isinstance(closed, SwitchedPolicy):
+        return settings
+    return settings.replace(c_in=closed.c_in, c_out=closed.c_out, joint_indices=list(closed.pi.joint_indices))
 
 
 def resolve_policy(policy, system: ControlSystem | str | None = None, handover: bool = False, *,
