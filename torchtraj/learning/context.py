@@ -1,15 +1,28 @@
-"""The integrators strategies use, built on the batched closed-loop simulator."""
+"""The integrators strategies use, built on the batched closed-loop simulator, and their settings."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from torchtraj.box import Box
-from torchtraj.learning.settings import StrategySimulation
 from torchtraj.simulation import ConstantControl, LearnedPolicy, simulate
 from torchtraj.strategies.base import Flow, Rollout
 from torchtraj.systems import ControlSystem
+
+
+@dataclass
+class StrategySimulation:
+    """Integrator settings of the strategies: the learned-policy rollout of the simulation
+    strategy and the fixed-control flow of the sensitivity strategy (whose error must stay far
+    below its ``eps``)."""
+
+    rollout_rtol: float = 1e-6
+    rollout_atol: float = 1e-8
+    flow_rtol: float = 1e-12
+    flow_atol: float = 1e-13
 
 
 def make_flow(system: ControlSystem, settings: StrategySimulation) -> Flow:

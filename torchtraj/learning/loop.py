@@ -25,10 +25,10 @@ import torch
 from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError
-from torchtraj.learning.context import make_flow, make_rollout
+from torchtraj.learning.context import StrategySimulation, make_flow, make_rollout
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.runinfo import RunInfo
-from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
+from torchtraj.learning.settings import HermiteSimpson, Transcription
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
@@ -57,6 +57,17 @@ def _set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
+
+
+def nearest(trajectories: dict, x_start: np.ndarray):
+    """The stored successful trajectory whose start is nearest to ``x_start (n_x,)`` (or None)."""
+    best, best_d = None, np.inf
+    for traj in trajectories.values():
+        if traj.success:
+            d = float(np.linalg.norm(traj.x_start - x_start))
+            if d < best_d:
+                best, best_d = traj, d
+    return best
 
 
 class LearningLoop:

@@ -1,15 +1,16 @@
-"""Small settings objects of the learning loop, selectable with ``class_path``/``init_args``."""
+"""The transcription settings of the learning loop, selectable with ``class_path``/``init_args``
+(the strategies' integrator settings, :class:`StrategySimulation`, live with the integrators they set
+in :mod:`torchtraj.learning.context`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
-
 from torchtraj.errors import ConfigError
+from torchtraj.learning.context import StrategySimulation
 from torchtraj.ocp import DirectCollocation
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems import ControlSystem
+
+__all__ = ["HermiteSimpson", "Radau", "StrategySimulation", "Transcription", "Trapezoidal"]
 
 
 class Transcription:
@@ -60,26 +61,3 @@ class Radau(Transcription):
         if degree < 1:
             raise ConfigError(f"degree must be at least 1, got {degree}")
         self.degree = int(degree)
-
-
-@dataclass
-class StrategySimulation:
-    """Integrator settings of the strategies: the learned-policy rollout of the simulation
-    strategy and the fixed-control flow of the sensitivity strategy (whose error must stay far
-    below its ``eps``)."""
-
-    rollout_rtol: float = 1e-6
-    rollout_atol: float = 1e-8
-    flow_rtol: float = 1e-12
-    flow_atol: float = 1e-13
-
-
-def nearest(trajectories: dict, x_start: np.ndarray):
-    """The stored successful trajectory whose start is nearest to ``x_start (n_x,)`` (or None)."""
-    best, best_d = None, np.inf
-    for traj in trajectories.values():
-        if traj.success:
-            d = float(np.linalg.norm(traj.x_start - x_start))
-            if d < best_d:
-                best, best_d = traj, d
-    return best

@@ -18,7 +18,6 @@ import casadi as ca
 import numpy as np
 
 from torchtraj.errors import ConfigError, ShapeError
-from torchtraj.ocp.interpolation import lagrange_eval
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.ocp.transcription import build_nlp, costates
 from torchtraj.problem import PointToPointProblem
@@ -88,6 +87,7 @@ class DirectCollocation:
         lo, hi = problem.final_time_bounds
         self.final_time_guess = float(final_time_guess or (problem.final_time or np.sqrt(lo * hi)))
         self.nlp = build_nlp(system.casadi_dynamics(), problem, method, self.intervals, self.degree)
+        self.scheme = self.nlp.scheme
         self._solver = self._make_solver(self.ipopt_options)
         self._warm_solver = None
         nlp = self.nlp
@@ -142,8 +142,7 @@ class DirectCollocation:
         w = self.initial_guess(x_start)
         tf = traj.final_time
         w[nlp.x_idx] = traj.state_at(nlp.tau * tf)
-        u_tau = nlp.tau[1:] if self.method == "radau" else nlp.tau
-        w[nlp.u_idx] = traj.control_at(u_tau * tf)
+        w[nlp.u_idx] = traj.control_at(self.scheme.control_tau(nlp.tau) * tf)
         w[nlp.x_idx[0]] = x_start
         if nlp.tf_idx is not None:
             w[nlp.tf_idx] = tf
@@ -213,11 +212,7 @@ class DirectCollocation:
         status = str(stats.get("return_status", "unknown"))
         tf = float(w[nlp.tf_idx]) if nlp.tf_idx is not None else float(self.problem.final_time)
         x = w[nlp.x_idx]
-        u = w[nlp.u_idx]
-        if self.method == "radau":  # controls live on collocation points: extrapolate to t = 0
-            d = self.degree
-            u0 = lagrange_eval(nlp.tau[1:d + 1], u[:d], np.array([0.0]))[0]
-            u = np.concatenate([u0[None], u])
+        u = self.scheme.controls_on_grid(nlp.tau, w[nlp.u_idx])
         mayer, mayer_grad = (np.asarray(v).ravel() for v in self._mayer(w))
         costate = costates(nlp, lam_g, lam_x, mayer_grad)
         xdot = np.asarray(self._f_map(x.T, u.T)).T

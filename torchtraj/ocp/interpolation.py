@@ -1,4 +1,5 @@
-"""Interpolation of a collocation solution, consistent with its transcription.
+"""Interpolation helpers of a collocation solution; each transcription
+(:mod:`torchtraj.ocp.transcription`) combines them consistently with its own scheme:
 
 - trapezoidal: controls piecewise linear, states piecewise quadratic with end slopes ``f_k``, ``f_k+1``;
 - Hermite-Simpson: controls piecewise quadratic through node, midpoint, node; states cubic Hermite
@@ -39,31 +40,32 @@ def _locate(t: np.ndarray, t_grid: np.ndarray, stride: int) -> tuple[np.ndarray,
     return k, k * stride
 
 
-def state_at(method: str, stride: int, t_grid, x, xdot, t) -> np.ndarray:
-    """States ``(q, n_x)`` at times ``t (q,)`` from grid data ``t_grid (T,)``, ``x``, ``xdot (T, n_x)``."""
-    k, i0 = _locate(t, t_grid, stride)
-    if method == "radau":
-        idx = i0[:, None] + np.arange(stride + 1)[None]
-        return lagrange_eval(t_grid[idx], x[idx], t)
+def locate(t: np.ndarray, t_grid: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Interval index ``k (q,)`` of each query and the grid index of its first point ``(q,)``."""
+    return _locate(t, t_grid, stride)
+
+
+def polynomial_at(t_grid, values, t, i0: np.ndarray, first: int, count: int) -> np.ndarray:
+    """The interval polynomials through ``count`` grid points from ``i0 + first`` at ``t (q,)``."""
+    idx = i0[:, None] + first + np.arange(count)[None]
+    return lagrange_eval(t_grid[idx], values[idx], t)
+
+
+def end_point_data(stride: int, t_grid, x, xdot, t):
+    """Per query: interval length ``h (q, 1)``, normalised time ``s (q, 1)`` and the end-point values
+    and slopes ``x0, x1, f0, f1 (q, n)`` of its interval."""
+    _, i0 = _locate(t, t_grid, stride)
     i1 = i0 + stride
     h = (t_grid[i1] - t_grid[i0])[:, None]
     s = ((t - t_grid[i0]) / (t_grid[i1] - t_grid[i0]))[:, None]
-    x0, x1, f0, f1 = x[i0], x[i1], xdot[i0], xdot[i1]
-    if method == "trapezoidal":
-        return x0 + h * (f0 * s + (f1 - f0) * s**2 / 2)
-    # cubic Hermite on [t_k, t_k+1]
+    return h, s, x[i0], x[i1], xdot[i0], xdot[i1]
+
+
+def cubic_hermite(h, s, x0, x1, f0, f1) -> np.ndarray:
+    """The cubic through ``x0``, ``x1`` with slopes ``f0``, ``f1`` at normalised time ``s``."""
     h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
     h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
     return h00 * x0 + h10 * h * f0 + h01 * x1 + h11 * h * f1
-
-
-def control_at(method: str, stride: int, t_grid, u, t) -> np.ndarray:
-    """Controls ``(q, n_u)`` at times ``t (q,)`` from grid data ``t_grid (T,)``, ``u (T, n_u)``."""
-    _, i0 = _locate(t, t_grid, stride)
-    first = 1 if method == "radau" else 0
-    count = stride if method == "radau" else stride + 1
-    idx = i0[:, None] + first + np.arange(count)[None]
-    return lagrange_eval(t_grid[idx], u[idx], t)
 
 
 def costate_at(t_grid, costate, t) -> np.ndarray:

@@ -11,6 +11,7 @@ import numpy as np
 
 from torchtraj.errors import ShapeError
 from torchtraj.ocp import interpolation
+from torchtraj.ocp.transcription import scheme_for
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,9 +67,14 @@ class Trajectory:
         return int(self.u.shape[-1])
 
     @property
+    def scheme(self):
+        """The transcription :class:`~torchtraj.ocp.transcription.Scheme` of ``method`` (its interpolation)."""
+        return scheme_for(self.method, self.degree)
+
+    @property
     def points_per_interval(self) -> int:
         """Grid points per collocation interval: 1, 2 or ``degree`` (trapezoidal, HS, Radau)."""
-        return {"trapezoidal": 1, "hermite_simpson": 2, "radau": self.degree}.get(self.method, 1)
+        return self.scheme.points_per_interval
 
     def _times(self, t) -> tuple[np.ndarray, bool]:
         if self.t.shape[0] < 2:
@@ -81,17 +87,17 @@ class Trajectory:
     def state_at(self, t) -> np.ndarray:
         """State at ``t`` (scalar -> ``(n_x,)``, ``(k,)`` -> ``(k, n_x)``), clipped to ``[0, t_f]``."""
         tq, scalar = self._times(t)
-        if self.xdot is None and self.method != "radau":
+        scheme = self.scheme
+        if self.xdot is None and scheme.needs_slopes:
             out = np.stack([np.interp(tq, self.t, self.x[:, j]) for j in range(self.x.shape[1])], -1)
         else:
-            out = interpolation.state_at(self.method, self.points_per_interval, self.t, self.x,
-                                         self.xdot, tq)
+            out = scheme.state_at(self.t, self.x, self.xdot, tq)
         return out[0] if scalar else out
 
     def control_at(self, t) -> np.ndarray:
         """Control at ``t`` (scalar -> ``(n_u,)``, ``(k,)`` -> ``(k, n_u)``)."""
         tq, scalar = self._times(t)
-        out = interpolation.control_at(self.method, self.points_per_interval, self.t, self.u, tq)
+        out = self.scheme.control_at(self.t, self.u, tq)
         return out[0] if scalar else out
 
     def costate_at(self, t) -> np.ndarray:

@@ -10,9 +10,10 @@ weight in ``tau`` (1 for an interval's integral-form defect).  The start state i
 the NLP parameter ``p``; ``x(0) - p = 0`` is a constraint whose multiplier ``mu``
 gives ``lambda(0) = dJ*/dx_start = -mu`` exactly.
 
-Methods: ``trapezoidal`` (grid = nodes), ``hermite_simpson`` (separated form,
-grid = nodes and midpoints) and ``radau`` (Legendre-Gauss-Radau collocation of
-degree ``d``, grid = node 0 then the ``d`` collocation points of each interval).
+Methods, each a :class:`Scheme` owning its grid, defects, co-state recovery, control grid and
+interpolation: ``trapezoidal`` (grid = nodes), ``hermite_simpson`` (separated form, grid = nodes
+and midpoints) and ``radau`` (Legendre-Gauss-Radau collocation of degree ``d``, grid = node 0 then
+the ``d`` collocation points of each interval).
 """
 
 from __future__ import annotations
@@ -23,14 +24,8 @@ import casadi as ca
 import numpy as np
 
 from torchtraj.errors import ConfigError
+from torchtraj.ocp import interpolation
 from torchtraj.problem import PointToPointProblem
-
-METHODS = ("trapezoidal", "hermite_simpson", "radau")
-
-
-def points_per_interval(method: str, degree: int) -> int:
-    """Grid points each interval adds: 1 (trapezoidal), 2 (Hermite-Simpson), ``degree`` (Radau)."""
-    return {"trapezoidal": 1, "hermite_simpson": 2, "radau": degree}[method]
 
 
 def radau_points(degree: int) -> np.ndarray:
@@ -63,6 +58,220 @@ def radau_matrices(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return D, w
 
 
+class Scheme:
+    """One transcription method: its grid, defects and quadrature, co-state recovery, control grid
+    and interpolation.  Look one up by name with :func:`scheme_for` (the only place a method name is
+    compared)."""
+
+    name: str = ""
+
+    def __init__(self, degree: int = 3):
+        self.degree = int(degree)
+
+    # --- grid ------------------------------------------------------------------------
+    @property
+    def points_per_interval(self) -> int:
+        """Grid points each interval adds."""
+        raise NotImplementedError
+
+    def tau(self, intervals: int) -> np.ndarray:
+        """Normalised times ``(N * points_per_interval + 1,)`` of the state grid."""
+        return np.linspace(0.0, 1.0, intervals * self.points_per_interval + 1)
+
+    def n_controls(self, n_states: int) -> int:
+        """Control points of a grid of ``n_states`` state points (a control on every state point)."""
+        return n_states
+
+    def control_tau(self, tau: np.ndarray) -> np.ndarray:
+        """Normalised times of the control points, from the state grid's ``tau``."""
+        return tau
+
+    def controls_on_grid(self, tau: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Controls ``(T, n_u)`` on the state grid from the NLP's control points."""
+        return u
+
+    @property
+    def needs_slopes(self) -> bool:
+        """Whether the state interpolation uses the slopes ``xdot`` at the grid points."""
+        return True
+
+    # --- transcription and co-states ---------------------------------------------------
+    def transcribe(self, b, X, U, dynamics, lagrange, h, N: int):
+        """Add the defects of every interval to the builder ``b``; returns ``(rows (N, r), running cost)``."""
+        raise NotImplementedError
+
+    def interior_costates(self, out: np.ndarray, lam_def: np.ndarray, N: int) -> None:
+        """Fill the co-states ``out (T, n_x)`` at the interior points from the defect multipliers."""
+        raise NotImplementedError
+
+    def finish_costates(self, out: np.ndarray, lam_def: np.ndarray) -> None:  # noqa: B027 - optional
+        """Co-states that need both ends first (Hermite-Simpson midpoints)."""
+
+    # --- interpolation -----------------------------------------------------------------
+    def state_at(self, t_grid, x, xdot, t) -> np.ndarray:
+        """States ``(q, n_x)`` at times ``t (q,)`` from grid data ``t_grid (T,)``, ``x``, ``xdot (T, n_x)``."""
+        raise NotImplementedError
+
+    def control_at(self, t_grid, u, t) -> np.ndarray:
+        """Controls ``(q, n_u)`` at times ``t (q,)`` from grid data ``t_grid (T,)``, ``u (T, n_u)``."""
+        stride = self.points_per_interval
+        _, i0 = interpolation.locate(t, t_grid, stride)
+        return interpolation.polynomial_at(t_grid, u, t, i0, 0, stride + 1)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(degree={self.degree})"
+
+
+class TrapezoidalScheme(Scheme):
+    """Trapezoidal collocation: grid = nodes; controls piecewise linear, states piecewise quadratic."""
+
+    name = "trapezoidal"
+
+    @property
+    def points_per_interval(self) -> int:
+        return 1
+
+    def transcribe(self, b, X, U, dynamics, lagrange, h, N):
+        T = len(X)
+        F = [dynamics(X[i], U[i]) for i in range(T)]
+        L = [lagrange(X[i], U[i]) for i in range(T)]
+        running = ca.SX(0)
+        defects = []
+        for k in range(N):
+            defects.append([b.eq(X[k + 1] - X[k] - h / 2 * (F[k] + F[k + 1]))])
+            running += h / 2 * (L[k] + L[k + 1])
+        return defects, running
+
+    def interior_costates(self, out, lam_def, N):
+        mid = -lam_def[:, 0]  # lambda at interval midpoints
+        out[1:-1] = (mid[:-1] + mid[1:]) / 2
+
+    def state_at(self, t_grid, x, xdot, t):
+        h, s, x0, _, f0, f1 = interpolation.end_point_data(1, t_grid, x, xdot, t)
+        return x0 + h * (f0 * s + (f1 - f0) * s**2 / 2)
+
+
+class HermiteSimpsonScheme(Scheme):
+    """Hermite-Simpson collocation (separated form): grid = nodes and midpoints; controls piecewise
+    quadratic, states cubic Hermite."""
+
+    name = "hermite_simpson"
+
+    @property
+    def points_per_interval(self) -> int:
+        return 2
+
+    def transcribe(self, b, X, U, dynamics, lagrange, h, N):
+        T = len(X)
+        F = [dynamics(X[i], U[i]) for i in range(T)]
+        L = [lagrange(X[i], U[i]) for i in range(T)]
+        running = ca.SX(0)
+        defects = []
+        for k in range(N):
+            a, m, e = 2 * k, 2 * k + 1, 2 * k + 2
+            interp = b.eq(X[m] - (X[a] + X[e]) / 2 - h / 8 * (F[a] - F[e]))
+            simpson = b.eq(X[e] - X[a] - h / 6 * (F[a] + 4 * F[m] + F[e]))
+            defects.append([interp, simpson])
+            running += h / 6 * (L[a] + 4 * L[m] + L[e])
+        return defects, running
+
+    def interior_costates(self, out, lam_def, N):
+        # -beta_k is the Simpson mean of lambda over interval k, alpha_k = (2h/3) lambda'(midpoint);
+        # nodes and midpoints below are 4th-order accurate on LQ problems
+        alpha, beta = lam_def[:, 0], lam_def[:, 1]
+        out[2:-1:2] = -(beta[:-1] + beta[1:]) / 2 + (alpha[:-1] - alpha[1:]) / 4
+
+    def finish_costates(self, out, lam_def):
+        out[1::2] = (-6 * lam_def[:, 1] - out[:-1:2] - out[2::2]) / 4
+
+    def state_at(self, t_grid, x, xdot, t):
+        return interpolation.cubic_hermite(*interpolation.end_point_data(2, t_grid, x, xdot, t))
+
+
+class RadauScheme(Scheme):
+    """Legendre-Gauss-Radau collocation of ``degree`` points per interval: grid = node 0, then the
+    collocation points of each interval; controls on the collocation points only."""
+
+    name = "radau"
+
+    def __init__(self, degree: int = 3):
+        super().__init__(degree)
+        if not 1 <= self.degree <= 9:
+            raise ConfigError(f"radau degree must lie in 1..9, got {degree}")
+
+    @property
+    def points_per_interval(self) -> int:
+        return self.degree
+
+    def tau(self, intervals):
+        local = radau_points(self.degree)
+        return np.concatenate([[0.0]] + [(k + local[1:]) / intervals for k in range(intervals)])
+
+    def n_controls(self, n_states):
+        return n_states - 1
+
+    def control_tau(self, tau):
+        return tau[1:]
+
+    def controls_on_grid(self, tau, u):
+        d = self.degree  # controls live on collocation points: extrapolate to t = 0
+        u0 = interpolation.lagrange_eval(tau[1:d + 1], u[:d], np.array([0.0]))[0]
+        return np.concatenate([u0[None], u])
+
+    @property
+    def needs_slopes(self) -> bool:
+        return False
+
+    def transcribe(self, b, X, U, dynamics, lagrange, h, N):
+        d = self.degree
+        D, wq = radau_matrices(d)
+        running = ca.SX(0)
+        rows = []
+        for k in range(N):
+            pts = [X[k * d + r] for r in range(d + 1)]
+            interval_rows = []
+            for j in range(d):
+                xj, uj = pts[j + 1], U[k * d + j]
+                slope = sum(float(D[r, j]) * pts[r] for r in range(d + 1))
+                interval_rows.append(b.eq(slope - h * dynamics(xj, uj)))
+                running += h * float(wq[j]) * lagrange(xj, uj)
+            rows.append(interval_rows)
+        return rows, running
+
+    def interior_costates(self, out, lam_def, N):
+        _, wq = radau_matrices(self.degree)
+        out[1:] = (-lam_def / wq[None, :, None]).reshape(N * self.degree, out.shape[1])
+
+    def state_at(self, t_grid, x, xdot, t):
+        stride = self.degree
+        _, i0 = interpolation.locate(t, t_grid, stride)
+        return interpolation.polynomial_at(t_grid, x, t, i0, 0, stride + 1)
+
+    def control_at(self, t_grid, u, t):
+        stride = self.degree
+        _, i0 = interpolation.locate(t, t_grid, stride)
+        return interpolation.polynomial_at(t_grid, u, t, i0, 1, stride)
+
+
+#: the transcription methods by name
+SCHEMES: dict[str, type[Scheme]] = {cls.name: cls for cls in (TrapezoidalScheme, HermiteSimpsonScheme, RadauScheme)}
+METHODS = tuple(SCHEMES)
+
+
+def scheme_for(method: str | Scheme, degree: int = 3) -> Scheme:
+    """The :class:`Scheme` of ``method`` (``"trapezoidal"``, ``"hermite_simpson"``, ``"radau"``)."""
+    if isinstance(method, Scheme):
+        return method
+    if method not in SCHEMES:
+        raise ConfigError(f"unknown collocation method {method!r}; choose one of {list(METHODS)}")
+    return SCHEMES[method](degree) if method == RadauScheme.name else SCHEMES[method]()
+
+
+def points_per_interval(method: str, degree: int) -> int:
+    """Grid points each interval adds: 1 (trapezoidal), 2 (Hermite-Simpson), ``degree`` (Radau)."""
+    return scheme_for(method, degree).points_per_interval
+
+
 @dataclass
 class NLP:
     """The symbolic NLP and the index maps that read a solution back.
@@ -93,6 +302,7 @@ class NLP:
     method: str
     intervals: int
     degree: int
+    scheme: Scheme | None = None
 
 
 class _Builder:
@@ -125,12 +335,9 @@ class _Builder:
 def build_nlp(dynamics: ca.Function, problem: PointToPointProblem, method: str,
               intervals: int, degree: int = 3) -> NLP:
     """Transcribe ``problem`` with ``dynamics (x, u) -> xdot`` into an :class:`NLP`."""
-    if method not in METHODS:
-        raise ConfigError(f"unknown collocation method {method!r}; choose one of {list(METHODS)}")
+    scheme = scheme_for(method, degree)
     if int(intervals) < 1:
         raise ConfigError(f"intervals must be a positive integer, got {intervals}")
-    if method == "radau" and not 1 <= int(degree) <= 9:
-        raise ConfigError(f"radau degree must lie in 1..9, got {degree}")
     N, d = int(intervals), int(degree)
     n_x, n_u = problem.n_x, problem.n_u
     b = _Builder()
@@ -156,7 +363,7 @@ def build_nlp(dynamics: ca.Function, problem: PointToPointProblem, method: str,
             out += ca.bilin(R, u - u_ref, u - u_ref)
         return out
 
-    stride = points_per_interval(method, d)
+    stride = scheme.points_per_interval
     T = N * stride + 1
     # state grid: x_0 unbounded (it equals the parameter), the rest in the box
     X, x_idx = [], []
@@ -165,7 +372,7 @@ def build_nlp(dynamics: ca.Function, problem: PointToPointProblem, method: str,
         sym, idx = b.var(f"x{i}", n_x, lo, hi)
         X.append(sym)
         x_idx.append(idx)
-    n_u_points = T - 1 if method == "radau" else T
+    n_u_points = scheme.n_controls(T)
     U, u_idx = [], []
     for i in range(n_u_points):
         sym, idx = b.var(f"u{i}", n_u, su_lo, su_hi)
@@ -173,40 +380,8 @@ def build_nlp(dynamics: ca.Function, problem: PointToPointProblem, method: str,
         u_idx.append(idx)
 
     g_init = b.eq(X[0] - p)
-    running = ca.SX(0)
-    defects = []
-    if method == "trapezoidal":
-        tau = np.linspace(0.0, 1.0, T)
-        F = [dynamics(X[i], U[i]) for i in range(T)]
-        L = [lagrange(X[i], U[i]) for i in range(T)]
-        for k in range(N):
-            defects.append([b.eq(X[k + 1] - X[k] - h / 2 * (F[k] + F[k + 1]))])
-            running += h / 2 * (L[k] + L[k + 1])
-    elif method == "hermite_simpson":
-        tau = np.linspace(0.0, 1.0, T)
-        F = [dynamics(X[i], U[i]) for i in range(T)]
-        L = [lagrange(X[i], U[i]) for i in range(T)]
-        for k in range(N):
-            a, m, e = 2 * k, 2 * k + 1, 2 * k + 2
-            interp = b.eq(X[m] - (X[a] + X[e]) / 2 - h / 8 * (F[a] - F[e]))
-            simpson = b.eq(X[e] - X[a] - h / 6 * (F[a] + 4 * F[m] + F[e]))
-            defects.append([interp, simpson])
-            running += h / 6 * (L[a] + 4 * L[m] + L[e])
-    else:  # radau
-        D, wq = radau_matrices(d)
-        local = radau_points(d)
-        tau = np.concatenate([[0.0]] + [(k + local[1:]) / N for k in range(N)])
-        rows = []
-        for k in range(N):
-            pts = [X[k * d + r] for r in range(d + 1)]
-            interval_rows = []
-            for j in range(d):
-                xj, uj = pts[j + 1], U[k * d + j]
-                slope = sum(float(D[r, j]) * pts[r] for r in range(d + 1))
-                interval_rows.append(b.eq(slope - h * dynamics(xj, uj)))
-                running += h * float(wq[j]) * lagrange(xj, uj)
-            rows.append(interval_rows)
-        defects = rows
+    tau = scheme.tau(N)
+    defects, running = scheme.transcribe(b, X, U, dynamics, lagrange, h, N)
 
     x_f = X[-1]
     fixed = problem.goal_fixed
@@ -223,7 +398,7 @@ def build_nlp(dynamics: ca.Function, problem: PointToPointProblem, method: str,
         x_idx=np.stack(x_idx), u_idx=np.stack(u_idx), tau=tau, tf_idx=tf_idx,
         g_init=g_init, g_goal=g_goal, g_defects=np.array(defects, dtype=int), goal_mask=fixed.copy(),
         mayer=mayer, mayer_grad=ca.gradient(mayer, x_f),
-        method=method, intervals=N, degree=d,
+        method=scheme.name, intervals=N, degree=d, scheme=scheme,
     )
 
 
@@ -239,21 +414,11 @@ def costates(nlp: NLP, lam_g: np.ndarray, lam_x: np.ndarray, terminal_grad: np.n
     N = nlp.intervals
     out = np.empty((T, n_x))
     lam_def = lam_g[nlp.g_defects]  # (N, rows, n_x)
-    if nlp.method == "trapezoidal":
-        mid = -lam_def[:, 0]  # lambda at interval midpoints
-        out[1:-1] = (mid[:-1] + mid[1:]) / 2
-    elif nlp.method == "hermite_simpson":
-        # -beta_k is the Simpson mean of lambda over interval k, alpha_k = (2h/3) lambda'(midpoint);
-        # nodes and midpoints below are 4th-order accurate on LQ problems
-        alpha, beta = lam_def[:, 0], lam_def[:, 1]
-        out[2:-1:2] = -(beta[:-1] + beta[1:]) / 2 + (alpha[:-1] - alpha[1:]) / 4
-    else:
-        _, wq = radau_matrices(nlp.degree)
-        out[1:] = (-lam_def / wq[None, :, None]).reshape(N * nlp.degree, n_x)
+    scheme = nlp.scheme or scheme_for(nlp.method, nlp.degree)
+    scheme.interior_costates(out, lam_def, N)
     out[0] = -lam_g[nlp.g_init]
     nu = np.zeros(n_x)
     nu[nlp.goal_mask] = lam_g[nlp.g_goal]
     out[-1] = terminal_grad + nu + lam_x[nlp.x_idx[-1]]
-    if nlp.method == "hermite_simpson":
-        out[1::2] = (-6 * lam_def[:, 1] - out[:-1:2] - out[2::2]) / 4
+    scheme.finish_costates(out, lam_def)
     return out
