@@ -42,6 +42,7 @@ class Workbench:
     def __init__(self, run_dir: Path = Path("runs/default"), progress: bool = True,
                  logger: Literal["csv", "tensorboard", "none"] = "csv", log_level: str = "INFO"):
         self.run_dir = Path(run_dir)
+        self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
         self.logger = logger
         logging.basicConfig(level=getattr(logging, log_level.upper(), logging.INFO),
@@ -58,6 +59,7 @@ class Workbench:
         data_filter: DataFilter | None = None,
         budget: int = 30,
         points_per_trajectory: int = 40,
+        point_spacing: Literal["uniform", "control"] = "uniform",
         max_failures: int | None = None,
         simulation: StrategySimulation | None = None,
         handover: Handover | str | None = None,
@@ -72,7 +74,8 @@ class Workbench:
             strategies: start-state strategies, taking turns in this order.
             data_filter: training-data filter (default: the approximator's own).
             budget: number of successful trajectories.
-            points_per_trajectory: data points per trajectory, evenly spaced in time.
+            points_per_trajectory: data points per trajectory.
+            point_spacing: ``uniform`` in time (the paper) or ``control`` (denser where the control changes).
             max_failures: failed solves tolerated before stopping (default: ``budget``).
             simulation: integrator settings of the simulation and sensitivity strategies.
             handover: the hand-over settings evaluations of this run use (a mapping or a YAML file,
@@ -84,9 +87,9 @@ class Workbench:
 
         result = experiment.fit(system, model, strategies or [], self.run_dir, problem=problem, solver=solver,
                                 data_filter=data_filter, budget=budget,
-                                points_per_trajectory=points_per_trajectory, max_failures=max_failures,
-                                simulation=simulation, handover=handover, progress=self.progress,
-                                logger=self.logger)
+                                points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
+                                max_failures=max_failures, simulation=simulation, handover=handover,
+                                progress=self.progress, logger=self.logger, seed=self.seed)
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
               f"({result.stopped_because}); run directory: {result.run_dir}")
         return result.run_dir
@@ -164,7 +167,10 @@ class TorchTrajCLI(LightningCLI):
         parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
 
     def instantiate_trainer(self, **kwargs):
-        return Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        bench = Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        seed = self._get(self.config, "seed_everything", default=None)
+        bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
+        return bench
 
     def _run_subcommand(self, subcommand: str) -> None:
         if not self.instantiate_only:

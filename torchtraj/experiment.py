@@ -18,6 +18,7 @@ import copy
 import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import yaml
 
@@ -59,11 +60,14 @@ def fit(
     data_filter: DataFilter | None = None,
     budget: int = 30,
     points_per_trajectory: int = 40,
+    point_spacing: str = "uniform",
     max_failures: int | None = None,
     simulation: StrategySimulation | None = None,
     handover: Handover | dict | str | None = None,
     progress: bool = True,
     logger: str = "csv",
+    seed: int = 0,
+    threads: int | None = 1,
 ) -> LoopResult:
     """Run (or resume) the learning loop of the paper's Fig. 1 into ``run_dir``.
 
@@ -76,11 +80,14 @@ def fit(
         solver: the transcription (default :class:`HermiteSimpson`).
         data_filter: training-data filter (default: the approximator's own).
         budget: number of successful trajectories.
-        points_per_trajectory: data points per trajectory, evenly spaced in time.
+        points_per_trajectory: data points per trajectory.
+        point_spacing: ``"uniform"`` in time (the paper) or ``"control"`` (denser where the control changes).
         max_failures: failed solves tolerated before stopping (default: ``budget``).
         simulation: integrator settings of the simulation and sensitivity strategies.
         handover: hand-over settings recorded for evaluation and ``load_policy`` (a dict or a YAML file).
         progress, logger: a progress bar; ``"csv"``, ``"tensorboard"`` or ``"none"``.
+        seed: the run's seed, used by strategies that draw random numbers (scrambled Halton, ...).
+        threads: torch / BLAS threads of the run (default 1: the same data whatever the machine).
     """
     if approximator is None:
         raise ConfigError("fit needs an approximator: set model.class_path (e.g. approximators.ExactGP)")
@@ -93,7 +100,8 @@ def fit(
                         solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                         points_per_trajectory=points_per_trajectory, max_failures=max_failures,
                         simulation=simulation, progress=progress, logger=logger,
-                        handover=None if handover is None else Handover.from_dict(handover))
+                        handover=None if handover is None else Handover.from_dict(handover),
+                        seed=seed, threads=threads, point_spacing=point_spacing)
     return loop.run()
 
 
@@ -141,6 +149,7 @@ def fit_settings(
     data_filter: DataFilter | None = None,
     budget: int = 30,
     points_per_trajectory: int = 40,
+    point_spacing: Literal["uniform", "control"] = "uniform",
     max_failures: int | None = None,
     simulation: StrategySimulation | None = None,
     handover: Handover | str | None = None,
@@ -148,8 +157,8 @@ def fit_settings(
     """The settings of a fit config besides ``model``, ``trainer`` and ``seed_everything`` (the schema
     :func:`load_fit_config` parses; the arguments of :func:`fit`)."""
     return dict(system=system, problem=problem, solver=solver, strategies=strategies, data_filter=data_filter,
-                budget=budget, points_per_trajectory=points_per_trajectory, max_failures=max_failures,
-                simulation=simulation, handover=handover)
+                budget=budget, points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
+                max_failures=max_failures, simulation=simulation, handover=handover)
 
 
 @dataclass
@@ -249,4 +258,4 @@ def fit_config(config: FitConfig, run_dir: str | Path, *, progress: bool = False
     atomic_write_bytes(run.config, config.text.encode())
     settings = dict(config.settings)
     return fit(settings.pop("system"), config.approximator, settings.pop("strategies"), run.root,
-               progress=progress, logger=logger, **settings)
+               progress=progress, logger=logger, seed=config.seed or 0, **settings)

@@ -11,13 +11,14 @@ override that contradicts the run (another system, other dimensions) is a :class
 
 from __future__ import annotations
 
+import csv
 import logging
 from pathlib import Path
 
 import torch
 
 from approximators import Approximator
-from torchtraj.errors import ConfigError
+from torchtraj.errors import ConfigError, StoreError
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation import Handover, LearnedPolicy, Policy
@@ -86,9 +87,27 @@ def _resolve_problem(recorded: PointToPointProblem, override) -> PointToPointPro
     return problem
 
 
-def load_policy(run_dir: str | Path, attempt: int | None = None, *, system=None, problem=None,
-                handover: Handover | dict | None = None) -> TrainedPolicy:
-    """The policy a run learned: after its last iteration, or after ``attempt`` (0-based).
+def attempt_for_budget(run_dir: str | Path, budget: int) -> int:
+    """The (0-based) attempt after which the run at ``run_dir`` held ``budget`` successful
+    trajectories, read from its ``log.csv``; a :class:`ConfigError` if it never did."""
+    if int(budget) < 1:
+        raise ConfigError(f"budget must be at least 1, got {budget}")
+    run = RunDirectory(run_dir)
+    if not run.log.is_file():
+        raise StoreError(f"{run.log}: no log; is {run.root} a torchtraj run directory?")
+    with open(run.log, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if int(row["successes"]) >= int(budget):
+                return int(row["attempt"])
+    raise ConfigError(f"{run.root} never reached {budget} successful trajectories; continue it with a larger "
+                      "budget or pick a smaller one")
+
+
+def load_policy(run_dir: str | Path, attempt: int | None = None, *, budget: int | None = None, system=None,
+                problem=None, handover: Handover | dict | None = None) -> TrainedPolicy:
+    """The policy a run learned: after its last iteration, after ``attempt`` (0-based), or after the
+    attempt that completed ``budget`` successful trajectories (per-attempt approximators are kept, so
+    a learning curve needs no retraining).
 
     ``system`` (an instance, alias, class path or ``{class_path, init_args}``) must be the run's system
     class (other constructor arguments are allowed, e.g. another load); ``problem`` (a problem or a dict
@@ -103,5 +122,11 @@ def load_policy(run_dir: str | Path, attempt: int | None = None, *, system=None,
         settings = handover
     elif handover is not None:
         settings = settings.replace(**dict(handover))
+    if attempt is not None and budget is not None:
+        raise ConfigError("give attempt or budget, not both")
+    if budget is not None:
+        attempt = attempt_for_budget(run.root, budget)
     path = run.latest_approximator if attempt is None else run.approximator_at(attempt)
+    if not path.is_file():
+        raise StoreError(f"{path}: no approximator saved for attempt {attempt}")
     return TrainedPolicy(Approximator.load(path), resolved_system, resolved_problem, settings)

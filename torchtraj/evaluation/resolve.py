@@ -63,13 +63,15 @@ def _settings(handover: Handover | dict | str | None) -> Handover | dict | None:
 
 
 def resolve(policy, system=None, problem=None, handover: bool = False,
-            handover_settings: Handover | dict | str | None = None, **overrides) -> ResolvedPolicy:
+            handover_settings: Handover | dict | str | None = None, *, attempt: int | None = None,
+            budget: int | None = None, **overrides) -> ResolvedPolicy:
     """Resolve ``policy`` (run directory, entry point, TrainedPolicy, approximator or Policy) into the
     closed loop an evaluation simulates.
 
     ``system`` / ``problem`` override the run's (or give them, for a policy without a run);
     ``handover_settings`` (a :class:`Handover`, a dict or a YAML path) and ``overrides`` (``c_in``,
     ``c_out``, ``exit_distance``, ``on_exit``, ``Q_x``, ...; ``None`` means "the run's") adjust the hand-over.
+    ``attempt`` / ``budget`` pick an earlier approximator of a run directory (see :func:`torchtraj.load_policy`).
     """
     unknown = sorted(set(overrides) - set(HANDOVER_KEYS))
     if unknown:
@@ -77,11 +79,16 @@ def resolve(policy, system=None, problem=None, handover: bool = False,
     overrides = {k: v for k, v in overrides.items() if v is not None}
     settings = _settings(handover_settings)
     source = type(policy).__name__
-    if isinstance(policy, (str, os.PathLike)):
+    is_path = isinstance(policy, (str, os.PathLike))
+    is_run = is_path and Path(policy).is_dir() and (Path(policy) / "run.json").is_file()
+    if (attempt is not None or budget is not None) and not is_run:
+        what = repr(policy) if is_path else f"a {source}"
+        raise ConfigError(f"attempt and budget select an approximator of a run directory; {what} is not one")
+    if is_path:
         source = str(policy)
-        path = Path(policy)
-        if path.is_dir() and (path / "run.json").is_file():
-            policy = load_policy(path, system=system, problem=problem, handover=settings)
+        if is_run:
+            policy = load_policy(Path(policy), attempt, budget=budget, system=system, problem=problem,
+                                 handover=settings)
             system = problem = settings = None  # applied
         else:
             policy = load_entry_point(str(policy))

@@ -49,6 +49,8 @@ def evaluate(
     n_plot: int = 5,
     label: str | None = None,
     progress: bool = True,
+    attempt: int | None = None,
+    budget: int | None = None,
 ) -> dict:
     """Evaluate ``policy`` on the test set at ``testset`` and write the results to ``out_dir``.
 
@@ -75,6 +77,9 @@ def evaluate(
         limit: evaluate only the first ``limit`` test trajectories.
         n_plot: trajectories drawn in joint space and Cartesian space.
         label: name of this policy in the figures (default: ``out_dir``'s name).
+        attempt: evaluate the run directory's approximator after this (0-based) attempt.
+        budget: evaluate the run directory's approximator after its ``budget``-th successful
+            trajectory (a point of a learning curve; no retraining).
 
     Returns the summary (also written to ``summary.json``).
     """
@@ -86,8 +91,8 @@ def evaluate(
         system = {"class_path": system, "init_args": dict(system_config)} if isinstance(system, str) else system
         if not isinstance(system, dict):
             raise ConfigError("system_config goes with a system name or class path, not an instance")
-    resolved = resolve(policy, system, problem, handover, handover_settings, c_in=c_in, c_out=c_out,
-                       exit_distance=exit_distance, on_exit=on_exit)
+    resolved = resolve(policy, system, problem, handover, handover_settings, attempt=attempt, budget=budget,
+                       c_in=c_in, c_out=c_out, exit_distance=exit_distance, on_exit=on_exit)
     model, problem, closed_loop = resolved.system, resolved.problem, resolved.closed_loop
     cases = load_testset(testset)
     if limit is not None:
@@ -100,11 +105,13 @@ def evaluate(
     def save(table: pd.DataFrame) -> None:
         atomic_write_text(table_path, table.to_csv(index=False))
 
+    failures: list[dict] = []
     table, rollouts = evaluate_cases(
         closed_loop, cases, model, problem, handover=handover, horizon_factor=horizon_factor,
         handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size,
         c_succ=c_succ, reach_tol=reach_tol, n_grid=n_grid, nmse_points=nmse_points,
-        batch_size=batch_size, keep_rollouts=n_plot, progress=progress, on_batch=save)
+        batch_size=batch_size, keep_rollouts=n_plot, keep_failures=n_plot, progress=progress, on_batch=save,
+        failures=failures)
     save(table)
     summary = M.summarize(table)
     summary["settings"] = {
@@ -115,11 +122,13 @@ def evaluate(
         "c_succ": c_succ, "reach_tol": reach_tol,
         "horizon_factor": horizon_factor, "handover_horizon": handover_horizon, "method": method,
         "rtol": rtol, "atol": atol, "step_size": step_size, "n_grid": n_grid,
-        "nmse_points": nmse_points, "label": label, "n_cases": len(cases),
+        "nmse_points": nmse_points, "label": label, "n_cases": len(cases), "attempt": attempt, "budget": budget,
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False, default=float))
     plots.plot_fig2({label: table}, out / "fig2_evaluation.png")
     plots.plot_fig3({label: table}, out / "fig3_evaluation.png")
+    if failures:
+        plots.plot_failures(failures, model, out / "failures_vs_reference.png")
     if rollouts:
         plots.plot_joint_space(rollouts, model, out / "trajectories_joint_space.png")
         if hasattr(model, "end_effector"):

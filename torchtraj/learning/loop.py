@@ -34,6 +34,7 @@ from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
 from torchtraj.systems import ControlSystem, system_name
+from torchtraj.threads import pinned_threads
 
 log = logging.getLogger("torchtraj.learning")
 
@@ -76,7 +77,12 @@ class LearningLoop:
     ``strategy`` is one strategy or a list (combined with :class:`RoundRobin`).
     ``budget`` successful trajectories; at most ``max_failures`` failed solves (default:
     ``budget``).  ``points_per_trajectory`` data points per trajectory, evenly spaced in
-    time.  ``data_filter`` overrides the approximator's default filter.  ``handover`` (a
+    time (``point_spacing="control"``: denser where the control changes fast; see
+    :meth:`Trajectory.sample`).  ``data_filter`` overrides the approximator's default filter.
+    ``seed`` is the run's seed, seen by strategies that draw random numbers without a seed of
+    their own (scrambled Halton, uniform ball, Latin hypercube, DAgger).  ``threads``: torch and
+    BLAS threads for the run (default 1, so that a run stores the same data whatever the
+    machine's thread setting; ``None`` leaves the process's setting).  ``handover`` (a
     :class:`~torchtraj.simulation.Handover` or its dict) is recorded for :func:`torchtraj.load_policy`
     and the evaluation; it does not change what the run learns.
 
@@ -89,7 +95,8 @@ class LearningLoop:
                  solver: Transcription | None = None, data_filter=None, budget: int = 30,
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
-                 logger: str = "csv", fingerprint: dict | None = None, handover=None):
+                 logger: str = "csv", fingerprint: dict | None = None, handover=None, seed: int = 0,
+                 threads: int | None = 1, point_spacing: str = "uniform"):
         if budget < 1:
             raise ConfigError(f"budget must be at least 1, got {budget}")
         if points_per_trajectory < 2:
@@ -104,6 +111,13 @@ class LearningLoop:
         self.max_failures = int(budget if max_failures is None else max_failures)
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
+        self.seed = int(seed)
+        if point_spacing not in ("uniform", "control"):
+            raise ConfigError(f"point_spacing must be 'uniform' or 'control', got {point_spacing!r}")
+        self.point_spacing = point_spacing
+        if threads is not None and int(threads) < 1:
+            raise ConfigError(f"threads must be at least 1 or None, got {threads}")
+        self.threads = None if threads is None else int(threads)
         self.dir = RunDirectory(run_dir)
         self.handover = None if handover is None else Handover.from_dict(handover)
         self.fingerprint = self._fingerprint(fingerprint)
@@ -123,10 +137,10 @@ class LearningLoop:
         The budget is not part of it: a finished run can be continued with a larger one."""
         data = {
             "system": [system_name(self.system), self.system.config()], "problem": self.problem.to_dict(),
-            "solver": self.solver_settings.to_dict(), "points": self.points,
+            "solver": self.solver_settings.to_dict(), "points": self.points, "spacing": self.point_spacing,
             "approximator": [type(self.approximator).__name__, getattr(self.approximator, "config", dict)()],
             "strategy": repr(getattr(self.strategy, "strategies", self.strategy)),
-            "filter": repr(self.data_filter), "extra": extra or {},
+            "filter": repr(self.data_filter), "seed": self.seed, "extra": extra or {},
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -137,6 +151,7 @@ class LearningLoop:
             x_goal=self.problem.x_goal,
             flow=make_flow(self.system, self.simulation),
             rollout=make_rollout(self.system, self.approximator, self.problem.control_box, self.simulation),
+            seed=self.seed,
         )
 
     def _make_logger(self):
@@ -174,6 +189,10 @@ class LearningLoop:
     # --- the loop ----------------------------------------------------------------------
     def run(self) -> LoopResult:
         """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`."""
+        with pinned_threads(self.threads):
+            return self._run()
+
+    def _run(self) -> LoopResult:
         self.dir.root.mkdir(parents=True, exist_ok=True)
         state = self._load_state()
         self.dir.write_info(self.run_info())
@@ -230,7 +249,7 @@ class LearningLoop:
                   "filter": "no data (failed solve)", "fit_loss": float("nan"), "fit_time": 0.0}
         t1 = time.perf_counter()
         if traj.success:
-            _, x, u = traj.sample(self.points)
+            _, x, u = traj.sample(self.points, self.point_spacing)
             update = self.approximator.add_data(torch.as_tensor(x), torch.as_tensor(u), self.data_filter)
             record.update(offered=update.filter.n_offered, kept=update.filter.n_kept, filter=update.filter.summary(),
                           fit_loss=float(update.fit.loss))

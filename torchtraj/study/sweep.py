@@ -52,6 +52,7 @@ class CellTask:
     configs: list[str]
     evaluations: dict[str, dict]
     fit_overrides: dict = field(default_factory=dict)
+    budgets: list[int] = field(default_factory=list)
 
 
 def cells_of(grid: list[dict], evaluations: list[str]) -> dict[Cell, list[str]]:
@@ -86,23 +87,35 @@ def run_cell(task: CellTask) -> dict:
     cell_dir = Path(task.out) / task.cell.name
     run_dir = cell_dir / "run"
     record = {**asdict(task.cell), "name": task.cell.name, "run_dir": str(run_dir), "evaluations": {}}
-    done = [name for name in task.evaluations if (cell_dir / name / "summary.json").exists()]
+    targets = [(name, budget, evaluation_dir(cell_dir, name, budget))
+               for name in task.evaluations for budget in (task.budgets or [None])]
     previous = cell_dir / "cell.json"
-    if len(done) == len(task.evaluations) and previous.exists():  # finished in an earlier session
-        return json.loads(previous.read_text())
+    if all((out / "summary.json").exists() for _, _, out in targets) and previous.exists():
+        return json.loads(previous.read_text())  # finished in an earlier session
     start = time.perf_counter()
-    config = experiment.load_fit_config(task.configs, {**task.fit_overrides, "trainer.run_dir": str(run_dir)},
-                                        seed=task.cell.seed)
+    overrides = {**task.fit_overrides, "trainer.run_dir": str(run_dir)}
+    if task.budgets:  # a learning curve: one run up to the largest budget, evaluated at each
+        overrides["budget"] = max(task.budgets)
+    config = experiment.load_fit_config(task.configs, overrides, seed=task.cell.seed)
     experiment.fit_config(config, run_dir, progress=False, logger="none")
     record["fit_wall_time"] = time.perf_counter() - start
-    for name, settings in task.evaluations.items():
-        out_dir = cell_dir / name
+    for name, budget, out_dir in targets:
         start = time.perf_counter()
         if not (out_dir / "summary.json").exists():
-            experiment.evaluate_run(run_dir, out_dir=out_dir, label=task.cell.name, progress=False, **settings)
-        record["evaluations"][name] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start}
+            experiment.evaluate_run(run_dir, out_dir=out_dir, label=task.cell.name, progress=False, budget=budget,
+                                    **task.evaluations[name])
+        key = name if budget is None else f"{name}@{budget}"
+        record["evaluations"][key] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start,
+                                      "evaluation": name, "budget": budget}
     atomic_write_bytes(previous, json.dumps(record, indent=1).encode())
     return record
+
+
+def evaluation_dir(cell_dir: Path, evaluation: str, budget: int | None = None) -> Path:
+    """Where a cell's evaluation lives: ``<cell>/<evaluation>/``, or ``<cell>/<evaluation>/budget_<k>/``
+    for the policy after ``k`` successful trajectories of a learning-curve study."""
+    out = Path(cell_dir) / evaluation
+    return out if budget is None else out / f"budget_{int(budget):03d}"
 
 
 def overrides_of(fit_overrides: dict | list | None) -> dict:
@@ -131,6 +144,7 @@ def run_study(
     fit_overrides: dict | list[str] | None = None,
     executor: ExecutorSpec = "process",
     workers: int | None = None,
+    budgets: list[int] | None = None,
 ) -> list[dict]:
     """Run every cell of ``grid`` and its evaluations; returns the cell records (also in ``cells.json``).
 
@@ -143,6 +157,9 @@ def run_study(
             ``handover``, ...; system, problem and hand-over settings come from each run).
         fit_overrides: settings of every fit over its configs (e.g. ``{budget: 10}``, dotted keys allowed).
         executor, workers: how cells run side by side (``serial``, ``process`` or ``ray``).
+        budgets: a learning-curve study: every run goes to ``max(budgets)`` successful trajectories
+            and every evaluation is made of the policy after each budget (``<evaluation>/budget_<k>/``),
+            from the run's saved per-attempt approximators.
     """
     from torchtraj.parallel import make_executor
 
@@ -157,8 +174,11 @@ def run_study(
             raise ConfigError(f"cell {cell.name}: unknown scenario {cell.scenario!r}; known: {sorted(scenarios)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    budgets = sorted({int(b) for b in budgets or []})
+    if budgets and budgets[0] < 1:
+        raise ConfigError(f"budgets must be at least 1, got {budgets}")
     tasks = [CellTask(cell, str(out), [base_configs[cell.approximator], scenarios[cell.scenario]],
-                      {name: evaluations[name] for name in names}, overrides_of(fit_overrides))
+                      {name: evaluations[name] for name in names}, overrides_of(fit_overrides), budgets)
              for cell, names in cells.items()]
     records: list[dict | None] = [None] * len(tasks)
 
