@@ -65,6 +65,52 @@ def _exact_settings():
     )
 
 
+def _correlation(kernel: str, zs: torch.Tensor, z: torch.Tensor, z_sq: torch.Tensor) -> torch.Tensor:
+    """Unit-scale kernel ``(n_out, n, N)`` between scaled test ``zs (n_out, n, d)`` and train ``z (n_out, N, d)``.
+
+    ``z_sq (n_out, 1, N)`` holds the squared norms of the scaled training inputs.  Squared distances
+    come from one batched matrix product (``|a|^2 + |b|^2 - 2 a.b``, clamped at 0), as GPyTorch's
+    ``sq_dist`` computes them; the kernels are GPyTorch's RBF and Matern formulas.
+    """
+    d2 = torch.baddbmm(z_sq, zs, z.transpose(-1, -2), alpha=-2.0).add_(zs.square().sum(-1, keepdim=True))
+    d2 = d2.clamp_min(0.0)
+    if kernel == "rbf":
+        return d2.mul(-0.5).exp()
+    r = d2.clamp_min(1e-30).sqrt()
+    if kernel == "matern12":
+        return r.neg().exp()
+    if kernel == "matern32":
+        sr = r.mul(math.sqrt(3.0))
+        return sr.add(1.0).mul(sr.neg().exp())
+    sr = r.mul(math.sqrt(5.0))
+    return sr.add(1.0).add(d2.mul(5.0 / 3.0)).mul(sr.neg().exp())
+
+
+def _prediction_cache(x: torch.Tensor, lengthscale: torch.Tensor, outputscale: torch.Tensor, mean: torch.Tensor,
+                      L: torch.Tensor, alpha: torch.Tensor, jitter: float) -> dict[str, torch.Tensor]:
+    """Everything a prediction needs that does not depend on the query, for training inputs ``x (N, d)``.
+
+    ``lengthscale (n_out, d)``, ``outputscale (n_out,)``, ``mean (n_out,)``, ``L (n_out, N, N)``
+    (Cholesky factor of ``K + s^2 I``), ``alpha (n_out, N, 1)``.
+    """
+    ls = lengthscale.detach().unsqueeze(1)  # (n_out, 1, d)
+    z = (x.unsqueeze(0) / ls).contiguous()  # (n_out, N, d)
+    return {
+        "x": x,
+        "L": L,
+        "alpha": alpha,
+        "mean": mean,
+        "outputscale": outputscale,
+        "jitter": torch.tensor(jitter),
+        "lengthscale": ls,
+        "z": z,
+        "z_sq": z.square().sum(-1).unsqueeze(1),  # (n_out, 1, N)
+        "alpha_scaled": (outputscale.reshape(-1, 1, 1) * alpha).contiguous(),  # (n_out, N, 1)
+        "mean3": mean.reshape(-1, 1, 1),
+        "outputscale3": outputscale.reshape(-1, 1, 1),
+    }
+
+
 class ExactGP(Approximator):
     """Exact GP regression from states ``(N, n_x)`` to controls ``(N, n_u)``, one GP per output.
 
@@ -266,38 +312,32 @@ class ExactGP(Approximator):
             alpha = torch.cholesky_solve((y - mean).unsqueeze(-1), L)
         if jitter:
             log.warning("ExactGP: added jitter %.1e to the train covariance", jitter)
-        self._cache = {
-            "x": x[0],
-            "L": L,
-            "alpha": alpha,
-            "mean": mean.reshape(-1),
-            "outputscale": model.covar_module.outputscale.detach().reshape(-1),
-            "jitter": torch.tensor(jitter),
-        }
+        outputscale = model.covar_module.outputscale.detach().reshape(-1)
+        self._cache = _prediction_cache(x[0], self.lengthscale, outputscale, mean.reshape(-1), L, alpha, jitter)
 
     def _cross(self, xs: torch.Tensor) -> torch.Tensor:
         """Cross covariance ``(n_out, n, N)`` between test ``xs (n, d)`` and training inputs."""
-        n_out = self._cache["L"].shape[0]
-        x_train = self._cache["x"]
-        return self._model.covar_module(
-            xs.expand(n_out, *xs.shape), x_train.expand(n_out, *x_train.shape)
-        ).to_dense()
+        c = self._cache
+        return _correlation(self.kernel, xs.unsqueeze(0) / c["lengthscale"], c["z"], c["z_sq"]) * c["outputscale3"]
 
     def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
+        """Fast path: ``m + k(x*, X) alpha`` from the cached scaled inputs, in plain torch ops."""
+        c = self._cache
         out = []
         for chunk in xn.split(self.chunk_size):
-            ks = self._cross(chunk)
-            out.append((ks @ self._cache["alpha"]).squeeze(-1).T + self._cache["mean"])
-        return torch.cat(out)
+            k0 = _correlation(self.kernel, chunk.unsqueeze(0) / c["lengthscale"], c["z"], c["z_sq"])
+            out.append(torch.baddbmm(c["mean3"], k0, c["alpha_scaled"]).squeeze(-1).T)
+        return out[0] if len(out) == 1 else torch.cat(out)
 
     def _posterior(self, xn: torch.Tensor):
         means, variances = [], []
-        L = self._cache["L"]
+        c = self._cache
+        L = c["L"]
         for chunk in xn.split(self.chunk_size):
             ks = self._cross(chunk)
-            means.append((ks @ self._cache["alpha"]).squeeze(-1).T + self._cache["mean"])
+            means.append(torch.baddbmm(c["mean3"], ks, c["alpha"]).squeeze(-1).T)
             v = torch.linalg.solve_triangular(L, ks.transpose(-1, -2), upper=False)
-            var = self._cache["outputscale"].reshape(-1, 1) - v.square().sum(dim=-2)
+            var = c["outputscale"].reshape(-1, 1) - v.square().sum(dim=-2)
             variances.append(var.T.clamp_min(0.0))
         mean, var = torch.cat(means), torch.cat(variances)
 
