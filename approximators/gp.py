@@ -22,6 +22,7 @@ import torch
 
 from approximators.base import Approximator, FitReport, timed
 from approximators.filters import DataFilter, QRFilter
+from approximators.normalization import Standardizer
 from torchtraj.errors import ConfigError, NonFiniteError
 
 log = logging.getLogger(__name__)
@@ -93,6 +94,7 @@ def _prediction_cache(x: torch.Tensor, lengthscale: torch.Tensor, outputscale: t
     ``lengthscale (n_out, d)``, ``outputscale (n_out,)``, ``mean (n_out,)``, ``L (n_out, N, N)``
     (Cholesky factor of ``K + s^2 I``), ``alpha (n_out, N, 1)``.
     """
+    mean, outputscale, L, alpha = mean.detach(), outputscale.detach(), L.detach(), alpha.detach()
     ls = lengthscale.detach().unsqueeze(1)  # (n_out, 1, d)
     z = (x.unsqueeze(0) / ls).contiguous()  # (n_out, N, d)
     return {
@@ -135,6 +137,15 @@ class ExactGP(Approximator):
         data_filter: filter used by :meth:`add_data` (default ``QRFilter(1e-9)``).
         seed: seeds the (deterministic) fit; kept for a uniform interface.
         dtype: ``"float64"`` (default) or ``"float32"``.
+        refit_every: optimise the hyperparameters on every ``refit_every``-th fit only (default 1:
+            every fit, as before).  The fits in between keep the hyperparameters, fixed in the
+            data's own units (lengthscales, signal and noise variances, constant mean follow the
+            changed standardisation), and extend the cached Cholesky factor by the new points with a
+            block update; where the training set is not the previous one plus new rows (the filter
+            dropped earlier points) the kept hyperparameters are refactorised in full.
+        refit_nll_threshold: with ``refit_every > 1``, also refit when the negative marginal log
+            likelihood per point (in output units, summed over outputs) at the kept hyperparameters
+            exceeds its value at the last refit by more than this many nats; ``None``: never.
     """
 
     needs_full_batch = True
@@ -155,6 +166,8 @@ class ExactGP(Approximator):
         data_filter: DataFilter | None = None,
         seed: int = 0,
         dtype: str = "float64",
+        refit_every: int = 1,
+        refit_nll_threshold: float | None = None,
     ) -> None:
         super().__init__(seed=seed, dtype=dtype, data_filter=data_filter)
         if kernel not in _KERNELS:
@@ -169,7 +182,8 @@ class ExactGP(Approximator):
         for name, value in (("lengthscale_init", lengthscale_init), ("lr", lr)):
             if not value > 0:
                 raise ConfigError(f"ExactGP: {name} must be > 0, got {value}")
-        for name, value in (("max_iter", max_iter), ("warm_max_iter", warm_max_iter), ("chunk_size", chunk_size)):
+        for name, value in (("max_iter", max_iter), ("warm_max_iter", warm_max_iter), ("chunk_size", chunk_size),
+                            ("refit_every", refit_every)):
             if int(value) < 1:
                 raise ConfigError(f"ExactGP: {name} must be >= 1, got {value}")
         self.kernel = kernel
@@ -186,9 +200,20 @@ class ExactGP(Approximator):
         self.warm_max_iter = int(warm_max_iter)
         self.lr = float(lr)
         self.chunk_size = int(chunk_size)
+        if refit_every != int(refit_every):
+            raise ConfigError(f"ExactGP: refit_every must be an integer, got {refit_every}")
+        self.refit_every = int(refit_every)
+        if refit_nll_threshold is not None and not (math.isfinite(refit_nll_threshold) and refit_nll_threshold >= 0):
+            raise ConfigError(f"ExactGP: refit_nll_threshold must be None or a finite number >= 0, "
+                              f"got {refit_nll_threshold}")
+        self.refit_nll_threshold = None if refit_nll_threshold is None else float(refit_nll_threshold)
         self._model: _BatchGPModel | None = None
         self._hyper: dict[str, torch.Tensor] | None = None
         self._cache: dict[str, torch.Tensor] | None = None
+        self._pending_cache: dict[str, torch.Tensor] | None = None  # built by a kept-hyperparameter fit
+        self._incoming: tuple[Any, Any] | None = None  # the raw (x, u) of the fit in progress
+        self._since_refit = 0  # fits that kept the hyperparameters since the last optimisation
+        self._nll_at_refit: float | None = None  # data NLL per point (output units) after the last optimisation
 
     def _init_args(self) -> dict[str, Any]:
         return {
@@ -203,6 +228,8 @@ class ExactGP(Approximator):
             "warm_max_iter": self.warm_max_iter,
             "lr": self.lr,
             "chunk_size": self.chunk_size,
+            "refit_every": self.refit_every,
+            "refit_nll_threshold": self.refit_nll_threshold,
         }
 
     def _default_filter(self) -> DataFilter:
@@ -228,8 +255,22 @@ class ExactGP(Approximator):
         return model
 
     # ------------------------------------------------------------------ training
+    def fit(self, x, u, *args, **kwargs) -> FitReport:
+        """As :meth:`Approximator.fit`; the raw pairs are kept for the duration of the call, so that a fit
+        that keeps the hyperparameters can match the new rows with the previous training set."""
+        self._incoming = (x, u)
+        try:
+            return super().fit(x, u, *args, **kwargs)
+        finally:
+            self._incoming = None
+
     def _fit(self, xn: torch.Tensor, un: torch.Tensor, warm: bool) -> FitReport:
         start = timed()
+        self._pending_cache = None
+        if warm and self.refit_every > 1 and self._since_refit + 1 < self.refit_every:
+            report = self._fit_keeping_hyperparameters(xn, un, start)
+            if report is not None:
+                return report
         model = self._build(xn, un, self._hyper if warm else None)
         mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
         iters = self.warm_max_iter if warm else self.max_iter
@@ -281,6 +322,7 @@ class ExactGP(Approximator):
         self._model = model
         self._hyper = best["state"]
         self._cache = None
+        self._since_refit = 0
         return FitReport(
             loss=best["loss"], iterations=n_iter, wall_time=timed() - start,
             n_points=int(xn.shape[0]), warm_start=warm,
@@ -288,12 +330,142 @@ class ExactGP(Approximator):
         )
 
     def _after_fit(self) -> None:
-        self._factorize()
+        if self._pending_cache is not None:
+            self._cache, self._pending_cache = self._pending_cache, None
+        else:
+            self._factorize()
+        if self._since_refit == 0:
+            self._nll_at_refit = self._data_nll_per_point(self._cache, self._model.train_targets, self._u_norm)
+
+    # ------------------------------------------------------------------ incremental updates
+    def _fit_keeping_hyperparameters(self, xn: torch.Tensor, un: torch.Tensor, start: float) -> FitReport | None:
+        """Keep the hyperparameters (in the data's units), update the factor; ``None`` where a refit is needed.
+
+        ``None`` when the new standardisation cannot be reproduced, a converted hyperparameter
+        violates its bound, the factor had jitter, or the likelihood per point degraded by more
+        than ``refit_nll_threshold``.
+        """
+        if self._incoming is None or self._cache is None or float(self._cache["jitter"]) != 0.0:
+            return None
+        x_raw, u_raw = (torch.as_tensor(v).to(dtype=xn.dtype, device=xn.device) for v in self._incoming)
+        x_norm, u_norm = Standardizer.fit(x_raw), Standardizer.fit(u_raw)
+        if not (torch.allclose(x_norm.transform(x_raw), xn, rtol=0.0, atol=1e-12)
+                and torch.allclose(u_norm.transform(u_raw), un, rtol=0.0, atol=1e-12)):
+            return None  # the base class standardised differently: refit
+        model = self._converted_model(xn, un, x_norm, u_norm)
+        if model is None:
+            return None
+        x_old, u_old = self._x_train.to(x_raw), self._u_train.to(u_raw)
+        n_old = x_old.shape[0]
+        prefix = (n_old <= x_raw.shape[0] and torch.equal(x_raw[:n_old], x_old) and torch.equal(u_raw[:n_old], u_old))
+        scale = (self._u_norm.std.to(u_norm.std) / u_norm.std)  # (n_out,) old / new output units
+        cache = self._extended_cache(model, self._cache, scale, n_old) if prefix else None
+        how = "block update"
+        if cache is None:
+            cache, how = self._full_cache(model), "refactorised"
+        nll = self._data_nll_per_point(cache, model.train_targets, u_norm)
+        if (self.refit_nll_threshold is not None and self._nll_at_refit is not None
+                and nll - self._nll_at_refit > self.refit_nll_threshold):
+            log.info("ExactGP: NLL per point %.4f exceeds %.4f at the last refit by more than %g: refit",
+                     nll, self._nll_at_refit, self.refit_nll_threshold)
+            return None
+        self._model = model
+        self._hyper = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        self._pending_cache = cache
+        self._since_refit += 1
+        return FitReport(
+            loss=self._loss(model, cache), iterations=0, wall_time=timed() - start, n_points=int(xn.shape[0]),
+            warm_start=True, message=f"kept hyperparameters ({how}, {self._since_refit} since the last refit), "
+                                     f"noise={self.noise.tolist()}",
+        )
+
+    def _converted_model(self, xn, un, x_norm: Standardizer, u_norm: Standardizer) -> _BatchGPModel | None:
+        """The current hyperparameters expressed in the new standardisation, on the new data (``None``: a bound)."""
+        with torch.no_grad():
+            a = self._x_norm.std.to(x_norm.std) / x_norm.std  # (d,) old / new input units
+            c = self._u_norm.std.to(u_norm.std) / u_norm.std  # (n_out,)
+            lengthscale = self.lengthscale * a
+            outputscale = self.outputscale * c.square()
+            noise = self.noise * c.square()
+            raw_mean = self._u_norm.mean.to(u_norm.mean) + self._u_norm.std.to(u_norm.std) * self._cache["mean"]
+            mean = (raw_mean - u_norm.mean) / u_norm.std
+        if bool((lengthscale <= self.lengthscale_lower).any()) or bool((noise <= self.noise_lower).any()):
+            return None
+        model = self._build(xn, un, self._hyper)
+        n_out = un.shape[1]
+        model.covar_module.base_kernel.lengthscale = lengthscale.reshape(n_out, 1, -1)
+        model.covar_module.outputscale = outputscale
+        model.likelihood.noise = noise.reshape(n_out, 1)
+        with torch.no_grad():
+            model.mean_module.constant.copy_(mean.reshape(model.mean_module.constant.shape))
+        model.eval()
+        return model
+
+    def _extended_cache(self, model: _BatchGPModel, old: dict[str, torch.Tensor], scale: torch.Tensor,
+                        n_old: int) -> dict[str, torch.Tensor] | None:
+        """Prediction cache for ``model`` whose first ``n_old`` rows are ``old``'s training rows, by a block update.
+
+        With ``K + s^2 I = [[A, B], [B^T, C]]`` and ``A = L_A L_A^T`` (the previous factor times
+        ``scale``, the change of output units): ``L = [[L_A, 0], [W^T, chol(C - W^T W)]]`` with
+        ``W = L_A^-1 B``.  ``None`` if the Schur complement is not positive definite.
+        """
+        x = model.train_inputs[0]
+        y = model.train_targets
+        with torch.no_grad():
+            L_a = old["L"] * scale.reshape(-1, 1, 1)
+            if x.shape[-2] > n_old:
+                x_a, x_b = x[..., :n_old, :], x[..., n_old:, :]
+                B = model.covar_module(x_a, x_b).to_dense()
+                C = model.covar_module(x_b, x_b).to_dense()
+                eye = torch.eye(C.shape[-1], dtype=C.dtype, device=C.device)
+                C = C + model.likelihood.noise.reshape(-1, 1, 1) * eye
+                W = torch.linalg.solve_triangular(L_a, B, upper=False)
+                L_c, info = torch.linalg.cholesky_ex(C - W.transpose(-1, -2) @ W)
+                if bool((info > 0).any()):
+                    return None
+                top = torch.cat([L_a, L_a.new_zeros(*L_a.shape[:-1], C.shape[-1])], -1)
+                L = torch.cat([top, torch.cat([W.transpose(-1, -2), L_c], -1)], -2)
+            else:
+                L = L_a
+            mean = model.mean_module.constant.reshape(-1, 1)
+            alpha = torch.cholesky_solve((y - mean).unsqueeze(-1), L)
+            outputscale = model.covar_module.outputscale.detach().reshape(-1)
+            lengthscale = model.covar_module.base_kernel.lengthscale.detach().reshape(y.shape[0], -1)
+        return _prediction_cache(x[0], lengthscale, outputscale, mean.reshape(-1), L, alpha, 0.0)
+
+    @staticmethod
+    def _data_nll_per_point(cache: dict[str, torch.Tensor], y: torch.Tensor, u_norm: Standardizer) -> float:
+        """Negative marginal log likelihood of the data per point, in output units, summed over outputs."""
+        n = y.shape[-1]
+        with torch.no_grad():
+            fit = 0.5 * ((y - cache["mean"].reshape(-1, 1)) * cache["alpha"].squeeze(-1)).sum(-1)
+            logdet = torch.log(torch.diagonal(cache["L"], dim1=-2, dim2=-1)).sum(-1)
+            nll = (fit + logdet) / n + 0.5 * math.log(2 * math.pi) + torch.log(u_norm.std.to(y))
+        return float(nll.sum())
+
+    @staticmethod
+    def _loss(model: _BatchGPModel, cache: dict[str, torch.Tensor]) -> float:
+        """GPyTorch's training objective (``-mll`` per point incl. the log prior, summed over outputs) from a cache."""
+        y = model.train_targets
+        n = y.shape[-1]
+        with torch.no_grad():
+            fit = 0.5 * ((y - cache["mean"].reshape(-1, 1)) * cache["alpha"].squeeze(-1)).sum(-1)
+            logdet = torch.log(torch.diagonal(cache["L"], dim1=-2, dim2=-1)).sum(-1)
+            log_prior = 0.0  # per output, as GPyTorch adds it: each batch member's own parameters
+            for _, module, prior, closure, _ in model.named_priors():
+                term = prior.log_prob(closure(module))
+                log_prior = log_prior + term.reshape(*term.shape[:1], -1).sum(-1)
+            nll = fit + logdet + 0.5 * n * math.log(2 * math.pi) - log_prior
+        return float((nll / n).sum())
 
     # ------------------------------------------------------------------ exact posterior
     def _factorize(self) -> None:
         """Cache the Cholesky factor ``L (n_out, N, N)`` of ``K + s^2 I`` and ``alpha (n_out, N, 1)``."""
-        model = self._model
+        self._pending_cache = None
+        self._cache = self._full_cache(self._model)
+
+    def _full_cache(self, model: _BatchGPModel) -> dict[str, torch.Tensor]:
+        """Prediction cache of ``model`` from a fresh Cholesky factorisation (jitter added where needed)."""
         x = model.train_inputs[0]
         y = model.train_targets
         with torch.no_grad():
@@ -313,7 +485,8 @@ class ExactGP(Approximator):
         if jitter:
             log.warning("ExactGP: added jitter %.1e to the train covariance", jitter)
         outputscale = model.covar_module.outputscale.detach().reshape(-1)
-        self._cache = _prediction_cache(x[0], self.lengthscale, outputscale, mean.reshape(-1), L, alpha, jitter)
+        lengthscale = model.covar_module.base_kernel.lengthscale.detach().reshape(y.shape[0], -1)
+        return _prediction_cache(x[0], lengthscale, outputscale, mean.reshape(-1), L, alpha, jitter)
 
     def _cross(self, xs: torch.Tensor) -> torch.Tensor:
         """Cross covariance ``(n_out, n, N)`` between test ``xs (n, d)`` and training inputs."""
@@ -393,7 +566,8 @@ class ExactGP(Approximator):
 
     # ------------------------------------------------------------------ state
     def _model_state(self) -> dict[str, Any]:
-        return {"hyper": {k: v.detach().cpu().clone() for k, v in self._hyper.items()}}
+        return {"hyper": {k: v.detach().cpu().clone() for k, v in self._hyper.items()},
+                "since_refit": self._since_refit, "nll_at_refit": self._nll_at_refit}
 
     def _load_model_state(self, state: dict[str, Any]) -> None:
         xn = self._x_norm.transform(self._x_train)
@@ -401,6 +575,8 @@ class ExactGP(Approximator):
         self._hyper = {k: v.clone() for k, v in state["hyper"].items()}
         self._model = self._build(xn, un, self._hyper)
         self._model.eval()
+        self._since_refit = int(state.get("since_refit", 0))
+        self._nll_at_refit = state.get("nll_at_refit")
 
     def _move(self, device: torch.device) -> None:
         if self._model is not None:
