@@ -341,9 +341,9 @@ class ExactGP(Approximator):
     def _fit_keeping_hyperparameters(self, xn: torch.Tensor, un: torch.Tensor, start: float) -> FitReport | None:
         """Keep the hyperparameters (in the data's units), update the factor; ``None`` where a refit is needed.
 
-        ``None`` when the new standardisation cannot be reproduced, a converted hyperparameter
-        violates its bound, the factor had jitter, or the likelihood per point degraded by more
-        than ``refit_nll_threshold``.
+        ``None`` when the new standardisation cannot be reproduced, the factor had jitter, or the
+        likelihood per point degraded by more than ``refit_nll_threshold``.  A converted lengthscale
+        or noise below its lower bound is put at the bound, and the factor is then recomputed in full.
         """
         if self._incoming is None or self._cache is None or float(self._cache["jitter"]) != 0.0:
             return None
@@ -352,17 +352,15 @@ class ExactGP(Approximator):
         if not (torch.allclose(x_norm.transform(x_raw), xn, rtol=0.0, atol=1e-12)
                 and torch.allclose(u_norm.transform(u_raw), un, rtol=0.0, atol=1e-12)):
             return None  # the base class standardised differently: refit
-        model = self._converted_model(xn, un, x_norm, u_norm)
-        if model is None:
-            return None
+        model, clamped = self._converted_model(xn, un, x_norm, u_norm)
         x_old, u_old = self._x_train.to(x_raw), self._u_train.to(u_raw)
         n_old = x_old.shape[0]
         prefix = (n_old <= x_raw.shape[0] and torch.equal(x_raw[:n_old], x_old) and torch.equal(u_raw[:n_old], u_old))
         scale = (self._u_norm.std.to(u_norm.std) / u_norm.std)  # (n_out,) old / new output units
-        cache = self._extended_cache(model, self._cache, scale, n_old) if prefix else None
+        cache = self._extended_cache(model, self._cache, scale, n_old) if prefix and not clamped else None
         how = "block update"
         if cache is None:
-            cache, how = self._full_cache(model), "refactorised"
+            cache, how = self._full_cache(model), "refactorised" + (", clamped to bounds" if clamped else "")
         nll = self._data_nll_per_point(cache, model.train_targets, u_norm)
         if (self.refit_nll_threshold is not None and self._nll_at_refit is not None
                 and nll - self._nll_at_refit > self.refit_nll_threshold):
@@ -379,8 +377,11 @@ class ExactGP(Approximator):
                                      f"noise={self.noise.tolist()}",
         )
 
-    def _converted_model(self, xn, un, x_norm: Standardizer, u_norm: Standardizer) -> _BatchGPModel | None:
-        """The current hyperparameters expressed in the new standardisation, on the new data (``None``: a bound)."""
+    def _converted_model(self, xn, un, x_norm: Standardizer, u_norm: Standardizer) -> tuple[_BatchGPModel, bool]:
+        """The current hyperparameters expressed in the new standardisation, on the new data.
+
+        Returns the model and whether a lengthscale or the noise had to be moved inside its lower bound.
+        """
         with torch.no_grad():
             a = self._x_norm.std.to(x_norm.std) / x_norm.std  # (d,) old / new input units
             c = self._u_norm.std.to(u_norm.std) / u_norm.std  # (n_out,)
@@ -389,8 +390,13 @@ class ExactGP(Approximator):
             noise = self.noise * c.square()
             raw_mean = self._u_norm.mean.to(u_norm.mean) + self._u_norm.std.to(u_norm.std) * self._cache["mean"]
             mean = (raw_mean - u_norm.mean) / u_norm.std
-        if bool((lengthscale <= self.lengthscale_lower).any()) or bool((noise <= self.noise_lower).any()):
-            return None
+        # a kept value that crosses its bound in the new units is put just inside it (then the old block changed)
+        margin = 1.0 + 1e-8
+        clamped = bool((lengthscale <= self.lengthscale_lower * margin).any()) and self.lengthscale_lower > 0
+        clamped = clamped or bool((noise <= self.noise_lower * margin).any())
+        if self.lengthscale_lower > 0:
+            lengthscale = lengthscale.clamp_min(self.lengthscale_lower * margin)
+        noise = noise.clamp_min(self.noise_lower * margin)
         model = self._build(xn, un, self._hyper)
         n_out = un.shape[1]
         model.covar_module.base_kernel.lengthscale = lengthscale.reshape(n_out, 1, -1)
@@ -399,7 +405,7 @@ class ExactGP(Approximator):
         with torch.no_grad():
             model.mean_module.constant.copy_(mean.reshape(model.mean_module.constant.shape))
         model.eval()
-        return model
+        return model, clamped
 
     def _extended_cache(self, model: _BatchGPModel, old: dict[str, torch.Tensor], scale: torch.Tensor,
                         n_old: int) -> dict[str, torch.Tensor] | None:

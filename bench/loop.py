@@ -3,6 +3,7 @@
     .venv/bin/python bench/loop.py                                   # Manutec r3, GP, 30 trajectories
     .venv/bin/python bench/loop.py --config configs/quickstart.yaml  # any fit config
     .venv/bin/python bench/loop.py --from-run results/paper/full__gp__seed0/run   # split of a finished run
+    .venv/bin/python bench/loop.py --refit-every 5                   # incremental GP updates (ExactGP only)
 
 Stages come from the run's per-iteration log: solving (OCP solves, including warm-start
 lookup and storing), fitting (filter + approximator refit), strategies (pools and the next
@@ -52,6 +53,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", default="configs/manutec_r3_gp.yaml")
     parser.add_argument("--from-run", type=Path, default=None)
+    parser.add_argument("--refit-every", type=int, default=None,
+                        help="ExactGP: optimise hyperparameters every m-th fit, block-update the factor in between")
+    parser.add_argument("--refit-nll-threshold", type=float, default=None,
+                        help="ExactGP: also refit when the NLL per point degrades by this many nats")
     args = parser.parse_args()
     if args.from_run is not None:
         report(stage_split(args.from_run), None, None)
@@ -64,8 +69,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         start = time.perf_counter()
+        extra = []
+        if args.refit_every is not None:
+            extra += ["--model.init_args.refit_every", str(args.refit_every)]
+        if args.refit_nll_threshold is not None:
+            extra += ["--model.init_args.refit_nll_threshold", str(args.refit_nll_threshold)]
         TorchTrajCLI(args=["fit", "--config", args.config, "--trainer.run_dir", str(run_dir),
-                           "--trainer.progress", "false", "--trainer.logger", "none"])
+                           "--trainer.progress", "false", "--trainer.logger", "none", *extra])
         wall = time.perf_counter() - start
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         report(stage_split(run_dir), wall, peak_mb)

@@ -140,3 +140,17 @@ def test_state_round_trip_keeps_the_schedule(updated):
 def test_bad_incremental_configuration_raises(kwargs):
     with pytest.raises(ConfigError):
         ExactGP(**kwargs)
+
+
+def test_kept_lengthscale_below_its_bound_is_clamped_and_refactorised():
+    x1, u1 = _data(100, 10)
+    gp = ExactGP(max_iter=15, refit_every=4, lengthscale_lower=0.9)  # the Gamma(3, 6) prior holds it at the bound
+    gp.fit(x1, u1)
+    x2, u2 = _data(40, 11, shift=1.5)  # wider inputs: the kept lengthscales shrink in standardised units
+    report = gp.add_data(x2, u2, KeepAll())
+    assert report.fit.iterations == 0 and "clamped" in report.fit.message
+    assert bool((gp.lengthscale > 0.9).all())
+    xq, _ = _data(30, 12)
+    mean = gp.predict_mean(xq)
+    gp._factorize()
+    assert _rel(mean, gp.predict_mean(xq)) < 1e-12
