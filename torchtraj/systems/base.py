@@ -86,6 +86,16 @@ class ControlSystem(ABC):
             x = x.expand(*batch, self.n_x)
         if u.shape[:-1] != batch:
             u = u.expand(*batch, self.n_u)
+        return self._torch_dynamics(x, u)
+
+    def _torch_dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``xdot (..., n_x)`` for checked ``x (..., n_x)``, ``u (..., n_u)`` of one batch shape.
+
+        Default: :meth:`rhs` component-wise in torch.  A system may override this with a fused
+        formulation of the same equations (fewer, wider kernels); the torch/CasADi parity tests
+        then check it against :meth:`rhs`.
+        """
+        batch = x.shape[:-1]
         out = self.rhs(list(x.unbind(-1)), list(u.unbind(-1)), _ops.TORCH)
         return torch.stack([c if isinstance(c, torch.Tensor) and c.shape == batch else
                             torch.as_tensor(c, dtype=x.dtype, device=x.device).expand(batch) for c in out], -1)

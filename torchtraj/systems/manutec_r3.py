@@ -20,6 +20,15 @@ X0 = (0.0, -1.5, 0.0, 0.0, 0.0, 0.0)
 X_GOAL = (1.0, -1.95, 1.0, 0.0, 0.0, 0.0)
 RHO = 1e-3
 
+# index tables of the fused formulation (``ManutecR3._torch_dynamics``); M entries (m11, m12, m13, m22, m23, m33)
+_INDEX = {
+    "pair_i": (0, 0, 0, 1, 1, 2), "pair_j": (0, 1, 2, 1, 2, 2),  # qd_i qd_j, i <= j
+    # cofactors (c11, c12, c13, c22, c23, c33) = m[a] m[b] - m[c] m[d]
+    "cof_a": (3, 2, 1, 0, 1, 0), "cof_b": (5, 4, 4, 5, 2, 3),
+    "cof_c": (4, 1, 2, 2, 0, 1), "cof_d": (4, 5, 3, 2, 4, 1),
+    "sym": (0, 1, 2, 1, 3, 4, 2, 4, 5),  # the full 3 x 3 from the six distinct entries
+}
+
 
 def _is_zero(value) -> bool:
     return isinstance(value, float) and value == 0.0
@@ -123,6 +132,90 @@ class ManutecR3(ControlSystem):
         torque = [GEAR[i] * u[i] for i in range(3)]
         qdd = solve_sym3(M, [torque[i] - coriolis[i] - g[i] for i in range(3)])
         return [qd[0], qd[1], qd[2], *qdd]
+
+    # --- fused torch formulation ------------------------------------------------------
+    def _fused_tables(self) -> dict[str, np.ndarray]:
+        """Coefficient tables of the fused torch right-hand side (float64 numpy, built once).
+
+        With the angles ``A = (q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3)``, ``S = sin A``, ``C = cos A``:
+        the six distinct mass-matrix entries ``(m11, m12, m13, m22, m23, m33) = m_const + m_cos C``;
+        Coriolis plus gravity ``c_k + g_k = sum_{p,f} cg[k, p, f] P_p S_f`` with the products
+        ``P = (1, qd1 qd1, qd1 qd2, qd1 qd3, qd2 qd2, qd2 qd3, qd3 qd3)``.  The same equations
+        as :meth:`mass_matrix_terms`, :meth:`gravity_terms` and :func:`christoffel_term`.
+        """
+        cached = self.__dict__.get("_fused")
+        if cached is not None:
+            return cached
+        k = self._coefficients()
+        a0, a1, a2, a3, b1, b2 = k["a0"], k["a1"], k["a2"], k["a3"], k["b1"], k["b2"]
+        c0, c1, d0, e0, g2, g3 = k["c0"], k["c1"], k["d0"], k["e0"], k["g2"], k["g3"]
+        # features: index 0..5 = angles q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3
+        m_const = np.array([a0, 0.0, 0.0, c0, d0, e0])
+        m_cos = np.array([
+            [0.0, a2, 0.0, -a1, -a2, -a3],   # m11
+            [-b1, 0.0, -b2, 0.0, 0.0, 0.0],  # m12
+            [0.0, 0.0, -b2, 0.0, 0.0, 0.0],  # m13
+            [0.0, c1, 0.0, 0.0, 0.0, 0.0],   # m22
+            [0.0, a2, 0.0, 0.0, 0.0, 0.0],   # m23
+            np.zeros(6),                     # m33
+        ])
+        zero = np.zeros(6)
+        d11_2 = np.array([0.0, 0.0, 0.0, 2 * a1, 2 * a2, 2 * a3])
+        d11_3 = np.array([0.0, -a2, 0.0, 0.0, a2, 2 * a3])
+        d12_2 = np.array([b1, 0.0, b2, 0.0, 0.0, 0.0])
+        d_b2 = np.array([0.0, 0.0, b2, 0.0, 0.0, 0.0])  # d12_3 = d13_2 = d13_3 = b2 s23
+        d22_3 = np.array([0.0, -c1, 0.0, 0.0, 0.0, 0.0])
+        d23_3 = np.array([0.0, -a2, 0.0, 0.0, 0.0, 0.0])
+        dM = np.array([  # dM[i][k][j] = dM_kj / dq_i, as sine coefficients
+            [[zero] * 3] * 3,
+            [[d11_2, d12_2, d_b2], [d12_2, zero, zero], [d_b2, zero, zero]],
+            [[d11_3, d_b2, d_b2], [d_b2, d22_3, d23_3], [d_b2, d23_3, zero]],
+        ])
+        cg = np.zeros((3, 7, 6))
+        cg[1, 0] = [-g2, 0.0, -g3, 0.0, 0.0, 0.0]  # gravity (the constant product P_0 = 1)
+        cg[2, 0] = [0.0, 0.0, -g3, 0.0, 0.0, 0.0]
+        pairs = [(i, j) for i in range(3) for j in range(i, 3)]
+        for kk in range(3):
+            for p, (i, j) in enumerate(pairs, start=1):
+                weight = 0.5 if i == j else 1.0
+                cg[kk, p] += weight * (dM[i][kk][j] + dM[j][kk][i] - dM[kk][i][j])
+        cached = {"m_const": m_const, "m_cos": m_cos, "cg": cg.reshape(3, 42), "gear": np.array(GEAR),
+                  "angles": np.array([[1.0, 0.0, 1.0, 2.0, 2.0, 2.0], [0.0, 1.0, 1.0, 0.0, 1.0, 2.0]])}
+        self.__dict__["_fused"] = cached
+        return cached
+
+    def _fused_tensors(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`_fused_tables` as tensors in ``like``'s dtype and device (cached per dtype/device)."""
+        key = (like.dtype, like.device)
+        store = self.__dict__.setdefault("_fused_torch", {})
+        if key not in store:
+            tensors = {name: torch.as_tensor(v, dtype=like.dtype, device=like.device)
+                       for name, v in self._fused_tables().items()}
+            tensors.update({name: torch.tensor(v, device=like.device) for name, v in _INDEX.items()})
+            store[key] = tensors
+        return store[key]
+
+    def __getstate__(self):  # the tensor caches are rebuilt lazily (they may live on a GPU)
+        return {k: v for k, v in super().__getstate__().items() if not k.startswith("_fused")}
+
+    def _torch_dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Fused torch right-hand side: about 30 kernels on ``(..., k)`` blocks instead of ~150 on ``(...)``."""
+        tb = self._fused_tensors(x)
+        q23, qd = x[..., 1:3], x[..., 3:]
+        ang = q23[..., :1] * tb["angles"][0] + q23[..., 1:] * tb["angles"][1]  # (..., 6), exact
+        S, C = torch.sin(ang), torch.cos(ang)
+        m = (C.unsqueeze(-2) * tb["m_cos"]).sum(-1) + tb["m_const"]  # (..., 6) distinct M entries
+        prods = qd.index_select(-1, tb["pair_i"]) * qd.index_select(-1, tb["pair_j"])  # (..., 6)
+        P = torch.cat([torch.ones_like(prods[..., :1]), prods], -1)  # (..., 7)
+        PS = (P.unsqueeze(-1) * S.unsqueeze(-2)).flatten(-2)  # (..., 42)
+        b = tb["gear"] * u - (PS.unsqueeze(-2) * tb["cg"]).sum(-1)  # F(u) - c - g, (..., 3)
+        # Cramer's rule on the symmetric M: cofactors, determinant, M^-1 b = cof b / det
+        cof = (m.index_select(-1, tb["cof_a"]) * m.index_select(-1, tb["cof_b"])
+               - m.index_select(-1, tb["cof_c"]) * m.index_select(-1, tb["cof_d"]))  # (c11, c12, c13, c22, c23, c33)
+        det = (m[..., :3] * cof[..., :3]).sum(-1, keepdim=True)
+        cof_full = cof.index_select(-1, tb["sym"]).unflatten(-1, (3, 3))
+        qdd = (cof_full * b.unsqueeze(-2)).sum(-1) / det
+        return torch.cat([qd, qdd], -1)
 
     # --- problem data -----------------------------------------------------------------
     def holding_control(self, x) -> np.ndarray:
