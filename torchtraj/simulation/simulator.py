@@ -119,6 +119,390 @@ def _along_step(step, t0: torch.Tensor, h: torch.Tensor, s_cap: torch.Tensor, se
     return state_at
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# the parts of a simulation: the closed loop (right-hand side, guards), the recorder (full-batch outputs), the
+# working set (rows still running), step-size control, event location, mode transitions
+# ---------------------------------------------------------------------------------------------------------------
+@dataclass(eq=False)
+class _ClosedLoop:
+    """The augmented state ``y = (x, aux[, cost])``, its right-hand side under a mode, and the event guards."""
+
+    system: object
+    policy: Policy
+    n_x: int
+    n_aux: int
+    running_cost: Callable | None
+    lo: torch.Tensor | None  # widened state box, or None (no box check)
+    hi: torch.Tensor | None
+    goal: torch.Tensor | None
+    reach_tol: float
+    stop_at_goal: bool
+    kw: dict
+    calls: int = 0  # batched right-hand-side evaluations
+
+    def split(self, yy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return yy[:, :self.n_x], yy[:, self.n_x:self.n_x + self.n_aux]
+
+    def control(self, tt, yy, mm) -> torch.Tensor:
+        x, aux = self.split(yy)
+        return self.policy.control(tt, x, aux, mm)
+
+    def rhs(self, mm: torch.Tensor) -> Callable:
+        """``rhs(t (m,), y (m, n_y), rows) -> ydot (m, n_y)`` with the modes ``mm (m,)`` in force."""
+        def rhs(tt, yy, _rows):
+            x, aux = self.split(yy)
+            u = self.policy.control(tt, x, aux, mm)
+            parts = [self.system.dynamics(x, u), self.policy.aux_derivative(tt, x, aux, mm)]
+            if self.running_cost is not None:
+                parts.append(self.running_cost(x, u).reshape(-1, 1))
+            self.calls += 1
+            return torch.cat(parts, -1)
+        return rhs
+
+    def guards(self, tt, yy, mm) -> torch.Tensor:
+        """``(m, 3)``: box excess, goal guard, policy guard; an event fires where one is >= 0."""
+        x, aux = self.split(yy)
+        m = x.shape[0]
+        g = torch.full((m, 3), -math.inf, **self.kw)
+        if self.lo is not None:
+            g[:, 0] = torch.maximum(self.lo - x, x - self.hi).amax(-1)
+        g[:, 0] = torch.where(torch.isfinite(x).all(-1), g[:, 0], torch.full_like(g[:, 0], math.inf))
+        if self.goal is not None and self.stop_at_goal:
+            g[:, 1] = self.reach_tol - (x - self.goal).norm(dim=-1)
+        pg = self.policy.guard(tt, x, aux, mm)
+        if pg is not None:
+            g[:, 2] = pg
+        return g
+
+
+@dataclass(eq=False)
+class _WorkingSet:
+    """The rows still running (positions index these): full-batch row numbers and integrator state.
+
+    ``rows (m,)``, ``mode (m,)``, ``y (m, n_y)``, ``t (m,)``, the derivative ``f (m, n_y)`` at
+    ``(t, y)``, the next step size ``h (m,)``, and whether the last attempt was rejected.
+    """
+
+    rows: torch.Tensor
+    mode: torch.Tensor
+    y: torch.Tensor
+    t: torch.Tensor
+    f: torch.Tensor
+    h: torch.Tensor
+    rejected_last: torch.Tensor
+
+    def keep(self, mask: torch.Tensor) -> None:
+        self.rows, self.mode, self.y, self.t = self.rows[mask], self.mode[mask], self.y[mask], self.t[mask]
+        self.f, self.h, self.rejected_last = self.f[mask], self.h[mask], self.rejected_last[mask]
+
+
+class _Recorder:
+    """Full-batch outputs: states on the grid by dense output, per-row finals, counters."""
+
+    def __init__(self, loop: _ClosedLoop, grid: torch.Tensor, n_u: int, n_y: int, with_cost: bool) -> None:
+        kw, device = loop.kw, grid.device
+        B, K = grid.shape
+        nan = float("nan")
+        self.loop, self.grid, self.K, self.with_cost = loop, grid, K, with_cost
+        self.x = torch.full((B, K, loop.n_x), nan, **kw)
+        self.u = torch.full((B, K, n_u), nan, **kw)
+        self.aux = torch.full((B, K, loop.n_aux), nan, **kw)
+        self.mode = torch.full((B, K), -1, dtype=torch.long, device=device)
+        self.cost = torch.full((B, K), nan, **kw)
+        self.code = torch.zeros(B, dtype=torch.long, device=device)
+        self.event_time = torch.full((B,), nan, **kw)
+        self.y_final = torch.full((B, n_y), nan, **kw)
+        self.u_final = torch.full((B, n_u), nan, **kw)
+        self.mode_final = torch.full((B,), -1, dtype=torch.long, device=device)
+        self.switch_time = torch.full((B,), nan, **kw)
+        self.closest_d = torch.full((B,), nan, **kw)
+        self.closest_t = torch.full((B,), nan, **kw)
+        self.n_steps = torch.zeros(B, dtype=torch.long, device=device)
+        self.n_rej = torch.zeros(B, dtype=torch.long, device=device)
+        self.n_fev = torch.zeros(B, dtype=torch.long, device=device)
+        self.next_k = torch.zeros(B, dtype=torch.long, device=device)
+
+    def track_closest(self, sel_rows, tt, yy) -> None:
+        goal = self.loop.goal
+        if goal is None:
+            return
+        d = (yy[:, :self.loop.n_x] - goal).norm(dim=-1)
+        better = ~(d >= self.closest_d[sel_rows])  # NaN (first visit) counts as better
+        self.closest_d[sel_rows[better]] = d[better]
+        self.closest_t[sel_rows[better]] = tt[better]
+
+    def fill_grid(self, r: torch.Tensor, t_hi: torch.Tensor, state_at, mm: torch.Tensor) -> None:
+        """Write all pending grid points ``<= t_hi (m,)`` of full-batch rows ``r (m,)``.
+
+        ``state_at(tk (n,), pos (n,)) -> y (n, n_y)`` gives the state at time ``tk`` for
+        position ``pos`` in ``r``; ``mm (m,)`` are the modes in force.
+        """
+        if not self.K or not r.numel():
+            return
+        k0 = self.next_k[r]
+        k1 = torch.searchsorted(self.grid.index_select(0, r), t_hi.unsqueeze(-1), right=True).squeeze(-1)
+        counts = (k1 - k0).clamp_min(0)
+        total = int(counts.sum())
+        if not total:
+            return
+        ends = torch.cumsum(counts, 0)
+        # row position of every pending point (repeat_interleave, without its slow thread-pool path)
+        pos = torch.searchsorted(ends, torch.arange(total, device=r.device), right=True)
+        starts = ends - counts
+        kk = k0[pos] + torch.arange(total, device=r.device) - starts[pos]
+        rr = r[pos]
+        tk = self.grid[rr, kk]
+        y_k = state_at(tk, pos)
+        x_k, aux_k = self.loop.split(y_k)
+        self.x[rr, kk] = x_k
+        self.aux[rr, kk] = aux_k
+        self.u[rr, kk] = self.loop.control(tk, y_k, mm[pos])
+        self.mode[rr, kk] = mm[pos]
+        if self.with_cost:
+            self.cost[rr, kk] = y_k[:, -1]
+        self.next_k[r] = torch.maximum(k0, k1)
+
+    def finish(self, ws: _WorkingSet, sel: torch.Tensor, codes: torch.Tensor) -> None:
+        """Finish working-set positions ``sel`` with event ``codes`` (the caller then drops them)."""
+        r = ws.rows[sel]
+        t, y, mode = ws.t[sel], ws.y[sel], ws.mode[sel]
+        self.code[r] = codes
+        self.event_time[r] = t
+        self.y_final[r] = y
+        self.mode_final[r] = mode
+        self.u_final[r] = self.loop.control(t, y, mode) if torch.isfinite(y).all() else float("nan")
+        # grid points at exactly the event time get the final state
+        self.fill_grid(r, t, lambda tk, pos: y[pos], mode)
+
+    def result(self, method: str) -> SimulationResult:
+        loop, B = self.loop, self.grid.shape[0]
+        n_x, n_aux = loop.n_x, loop.n_aux
+        names = list(EVENTS)
+        names[POLICY_FAIL] = loop.policy.failure_event
+        cost_final = self.y_final[:, -1] if self.with_cost else torch.full((B,), float("nan"), **loop.kw)
+        if not self.with_cost:
+            self.cost.fill_(float("nan"))
+        return SimulationResult(
+            t=self.grid, x=self.x, u=self.u, aux=self.aux, mode=self.mode, cost=self.cost,
+            event=[names[int(c)] for c in self.code.cpu()], event_time=self.event_time,
+            x_final=self.y_final[:, :n_x], u_final=self.u_final, aux_final=self.y_final[:, n_x:n_x + n_aux],
+            mode_final=self.mode_final, cost_final=cost_final, switch_time=self.switch_time,
+            closest_distance=self.closest_d, closest_time=self.closest_t, n_steps=self.n_steps,
+            n_rejected=self.n_rej, n_fev=self.n_fev, n_calls=loop.calls, method=method,
+        )
+
+
+@dataclass(frozen=True)
+class _StepControl:
+    """Per-row error control (scipy's RMS norm and RK45 step-size rule) and the first step."""
+
+    method: str
+    rtol: float
+    atol: float
+    step_size: float
+    first_step: float | None
+    max_step: float
+    err_mask: torch.Tensor  # (n_y,) bool: components under error control
+
+    @property
+    def n_err(self) -> int:
+        return int(self.err_mask.sum())
+
+    def initial(self, loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, t_end: torch.Tensor) -> torch.Tensor:
+        """First step sizes ``(m,)`` (Hairer, Norsett & Wanner; as scipy), capped at ``max_step``."""
+        t, y, f = ws.t, ws.y, ws.f
+        span = t_end[ws.rows] - t
+        if self.method == "rk4":
+            h = torch.full_like(t, self.step_size)
+        elif self.first_step is not None:
+            h = torch.full_like(t, float(self.first_step))
+        else:
+            err_mask, atol, rtol = self.err_mask, self.atol, self.rtol
+            ym = y[:, err_mask]
+            scale = atol + ym.abs() * rtol
+            d0 = (ym / scale).pow(2).mean(-1).sqrt()
+            d1 = (f[:, err_mask] / scale).pow(2).mean(-1).sqrt()
+            h0 = torch.where((d0 < 1e-5) | (d1 < 1e-5), torch.full_like(d0, 1e-6), 0.01 * d0 / d1)
+            h0 = torch.minimum(h0, span.clamp_min(1e-12))
+            y1 = y + h0.unsqueeze(-1) * f
+            f1 = loop.rhs(ws.mode)(t + h0, y1, ws.rows)
+            rec.n_fev[ws.rows] += 1
+            d2 = ((f1 - f)[:, err_mask] / scale).pow(2).mean(-1).sqrt() / h0
+            dmax = torch.maximum(d1, d2)
+            h1 = torch.where(dmax <= 1e-15, torch.maximum(torch.full_like(h0, 1e-6), h0 * 1e-3),
+                             (0.01 / dmax) ** (1.0 / (DP_ERROR_ORDER + 1)))
+            h = torch.minimum(100 * h0, h1)
+        return torch.minimum(h, torch.full_like(h, self.max_step))
+
+    def assess(self, step, ws: _WorkingSet, h_try: torch.Tensor):
+        """``(finite, accept, h_next)`` for an attempted ``step`` of sizes ``h_try`` (all ``(m,)``)."""
+        y = ws.y
+        finite = torch.isfinite(step.y1).all(-1) & torch.isfinite(step.f1).all(-1)
+        if step.error is None:
+            accept = torch.ones_like(finite)
+            return finite, accept, ws.h
+        scale = self.atol + torch.maximum(y.abs(), step.y1.abs())[:, self.err_mask] * self.rtol
+        err = (step.error[:, self.err_mask] / scale).pow(2).sum(-1).div(self.n_err).sqrt()
+        err = torch.where(finite, err, torch.full_like(err, math.inf))
+        accept = err <= 1.0
+        # step-size update (scipy's RK45 rule)
+        exponent = -1.0 / (DP_ERROR_ORDER + 1)
+        factor = torch.where(err == 0, torch.full_like(err, _MAX_FACTOR),
+                             (_SAFETY * err.pow(exponent)).clamp(_MIN_FACTOR, _MAX_FACTOR))
+        factor = torch.where(accept & ws.rejected_last, factor.clamp_max(1.0), factor)
+        factor = torch.where(~accept, factor.clamp(_MIN_FACTOR, 1.0), factor)
+        factor = torch.where(torch.isfinite(err), factor, torch.full_like(err, _MIN_FACTOR))
+        return finite, accept, torch.minimum(h_try * factor, torch.full_like(h_try, self.max_step))
+
+
+def _locate_events(loop: _ClosedLoop, step, ws: _WorkingSet, h_try: torch.Tensor, acc: torch.Tensor,
+                   t1: torch.Tensor, y1: torch.Tensor, s_end: torch.Tensor) -> torch.Tensor:
+    """Locate the events of the accepted positions ``acc`` on the dense output by bisection.
+
+    ``t1, y1, s_end (len(acc), ...)`` (step ends) are moved to the event where one fires. Returns
+    ``which (len(acc),)``: the guard that fired (0 box, 1 goal, 2 policy) or -1.
+    """
+    g1 = loop.guards(t1, y1, ws.mode[acc])
+    fire = (g1 >= 0).any(-1)
+    which = torch.full_like(acc, -1)
+    if not bool(fire.any()):
+        return which
+    t, mode = ws.t, ws.mode
+    fi = fire.nonzero().squeeze(1)
+    lo_s, hi_s = torch.zeros_like(t1[fi]), torch.ones_like(t1[fi])
+    sel_f = acc[fi]
+    for _ in range(_BISECTIONS):
+        mid = (lo_s + hi_s) / 2
+        ym = step.interpolate(mid, sel_f)
+        gm = loop.guards(t[sel_f] + mid * h_try[sel_f], ym, mode[sel_f]).amax(-1)
+        up = gm >= 0
+        hi_s = torch.where(up, mid, hi_s)
+        lo_s = torch.where(up, lo_s, mid)
+        if float((hi_s - lo_s).max()) * float(h_try[sel_f].max()) < 1e-15:
+            break
+    ye = step.interpolate(hi_s, sel_f)
+    te_f = t[sel_f] + hi_s * h_try[sel_f]
+    ge = loop.guards(te_f, ye, mode[sel_f])
+    # which guard fired: box first, then the policy, then the goal
+    w = torch.where(ge[:, 0] >= 0, 0, torch.where(ge[:, 2] >= 0, 2, torch.where(ge[:, 1] >= 0, 1, -1)))
+    # bisection may end on a point where the max guard is >= 0 only by rounding: fall back
+    w = torch.where(w < 0, ge.argmax(-1), w)
+    which[fi] = w
+    t1[fi], y1[fi], s_end[fi] = te_f, ye, hi_s
+    return which
+
+
+def _transition(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, ti: torch.Tensor) -> torch.Tensor:
+    """Apply the policy's transition at positions ``ti`` (after their accepted steps); returns ``failed``.
+
+    A new mode whose guard holds at once (e.g. outside the PI region) transitions again; the
+    first successful transition sets the switch time; surviving rows get a fresh derivative.
+    """
+    policy, n_x, n_aux = loop.policy, loop.n_x, loop.n_aux
+    t, y, mode, rows = ws.t, ws.y, ws.mode, ws.rows
+    x, aux = loop.split(y[ti])
+    aux, new_mode, failed = policy.transition(t[ti], x, aux, mode[ti], torch.ones_like(ti, dtype=torch.bool))
+    again = (policy.guard(t[ti], x, aux, new_mode) >= 0) & ~failed
+    if bool(again.any()):
+        aux, new_mode, failed2 = policy.transition(t[ti], x, aux, new_mode, again)
+        failed = failed | (failed2 & again)
+    y[ti] = torch.cat([x, aux, y[ti, n_x + n_aux:]], -1)
+    mode[ti] = new_mode
+    first = torch.isnan(rec.switch_time[rows[ti]]) & ~failed
+    rec.switch_time[rows[ti][first]] = t[ti][first]
+    ok = ti[~failed]
+    if ok.numel():
+        ws.f[ok] = loop.rhs(mode[ok])(t[ok], y[ok], rows[ok])
+        rec.n_fev[rows[ok]] += 1
+    return failed
+
+
+def _start(loop: _ClosedLoop, rec: _Recorder, x0: torch.Tensor, t_end: torch.Tensor) -> _WorkingSet:
+    """The working set at ``t = 0``: initial transitions, events at the start, grid points at 0."""
+    policy, n_x, n_aux = loop.policy, loop.n_x, loop.n_aux
+    B, device = x0.shape[0], x0.device
+    rows = torch.arange(B, device=device)
+    mode = policy.initial_mode(x0)
+    y = torch.cat([x0, policy.initial_aux(x0)] + ([x0.new_zeros(B, 1)] if rec.with_cost else []), -1)
+    t = torch.zeros(B, **loop.kw)
+    rec.switch_time[mode != 0] = 0.0
+    g0 = loop.guards(t, y, mode)
+    fired = g0[:, 2] >= 0
+    if bool(fired.any()):
+        x, aux = loop.split(y)
+        aux, mode, failed = policy.transition(t, x, aux, mode, fired)
+        y = torch.cat([x, aux, y[:, n_x + n_aux:]], -1)
+        rec.switch_time[fired & ~failed] = 0.0
+    else:
+        failed = torch.zeros(B, dtype=torch.bool, device=device)
+    g0 = loop.guards(t, y, mode)
+    rec.track_closest(rows, t, y)
+    start_code = torch.zeros(B, dtype=torch.long, device=device)
+    start_code[t_end <= 0] = HORIZON
+    start_code[g0[:, 1] >= 0] = REACHED
+    start_code[failed] = POLICY_FAIL
+    start_code[g0[:, 0] >= 0] = LEFT_BOX
+    f = loop.rhs(mode)(t, y, rows)
+    rec.n_fev += 1
+    ws = _WorkingSet(rows, mode, y, t, f, torch.zeros(B, **loop.kw),
+                     torch.zeros(B, dtype=torch.bool, device=device))
+    ended = start_code > 0
+    if bool(ended.any()):
+        rec.finish(ws, ended.nonzero().squeeze(1), start_code[ended])
+        ws.keep(~ended)
+    # grid points at t = 0
+    y_start = ws.y
+    rec.fill_grid(ws.rows, ws.t, lambda tk, pos: y_start[pos], ws.mode)
+    return ws
+
+
+def _advance(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, control: _StepControl, stepper,
+             t_end: torch.Tensor) -> torch.Tensor:
+    """One attempted step for every running row; commits accepted steps, returns end codes ``(m,)`` (0: running)."""
+    rows, t, y = ws.rows, ws.t, ws.y
+    te = t_end[rows]
+    last = ws.h * (1 + 1e-9) >= te - t  # tolerate round-off in t, so no sliver of a last step
+    h_try = torch.where(last, te - t, ws.h)
+    step = stepper(loop.rhs(ws.mode), t, y, ws.f, h_try, rows)
+    rec.n_fev[rows] += step.n_fev
+    finite, accept, h_next = control.assess(step, ws, h_try)
+    rec.n_rej[rows[~accept]] += 1
+    ws.rejected_last = ~accept
+
+    end_code = torch.zeros_like(rows)
+    bad = ~finite & (step.error is None)
+    tiny = ~accept & (h_next < 10 * torch.finfo(y.dtype).eps * t.abs().clamp_min(1e-300))
+    end_code[tiny] = UNDERFLOW
+    end_code[bad] = NON_FINITE
+
+    acc = accept.nonzero().squeeze(1)
+    if acc.numel():
+        t1 = torch.where(last[acc], te[acc], t[acc] + h_try[acc])
+        y1, f1 = step.y1[acc], step.f1[acc]
+        s_end = torch.ones_like(t1)
+        which = _locate_events(loop, step, ws, h_try, acc, t1, y1, s_end)
+        # dense output on the grid for accepted rows, before any transition
+        r_acc = rows[acc]
+        rec.fill_grid(r_acc, t1, _along_step(step, t[acc], h_try[acc], s_end, acc), ws.mode[acc])
+        # commit the accepted step
+        t[acc], y[acc], ws.f[acc] = t1, y1, f1
+        rec.n_steps[r_acc] += 1
+        rec.track_closest(r_acc, t1, y1)
+        ac = end_code[acc]
+        ac = torch.where(last[acc] & (which < 0), torch.full_like(ac, HORIZON), ac)
+        ac = torch.where(which == 1, torch.full_like(ac, REACHED), ac)
+        ac = torch.where(which == 0, torch.full_like(ac, LEFT_BOX), ac)
+        trans = which == 2
+        if bool(trans.any()):
+            failed = _transition(loop, rec, ws, acc[trans])
+            sub = ac[trans]
+            sub[failed] = POLICY_FAIL
+            ac[trans] = sub
+        end_code[acc] = ac
+    ws.h = h_next
+    return end_code
+
+
 def simulate(
     system,
     policy: Policy,
@@ -176,7 +560,6 @@ def simulate(
     if bool((t_end < 0).any()):
         raise ConfigError("t_final must be non-negative")
     grid = _grid(t_eval, t_end, kw)
-    K = grid.shape[1]
     box = (state_box if state_box is not None else system.state_box).widened(box_widening) if check_box else None
     if goal is not None:
         goal = as_tensor(goal, "goal", **kw).reshape(-1)
@@ -188,307 +571,36 @@ def simulate(
     err_mask = torch.ones(n_y, dtype=torch.bool, device=x0.device)
     if not policy.aux_error_control:
         err_mask[n_x:n_x + n_aux] = False
-    n_err = int(err_mask.sum())
-    lo = torch.as_tensor(box.lower, **kw) if box is not None else None
-    hi = torch.as_tensor(box.upper, **kw) if box is not None else None
-
-    # ---- outputs (full batch) ------------------------------------------------------
-    nan = float("nan")
-    out_x = torch.full((B, K, n_x), nan, **kw)
-    out_u = torch.full((B, K, n_u), nan, **kw)
-    out_aux = torch.full((B, K, n_aux), nan, **kw)
-    out_mode = torch.full((B, K), -1, dtype=torch.long, device=x0.device)
-    out_cost = torch.full((B, K), nan, **kw)
-    code = torch.zeros(B, dtype=torch.long, device=x0.device)
-    event_time = torch.full((B,), nan, **kw)
-    y_final = torch.full((B, n_y), nan, **kw)
-    u_final = torch.full((B, n_u), nan, **kw)
-    mode_final = torch.full((B,), -1, dtype=torch.long, device=x0.device)
-    switch_time = torch.full((B,), nan, **kw)
-    closest_d = torch.full((B,), nan, **kw)
-    closest_t = torch.full((B,), nan, **kw)
-    n_steps = torch.zeros(B, dtype=torch.long, device=x0.device)
-    n_rej = torch.zeros(B, dtype=torch.long, device=x0.device)
-    n_fev = torch.zeros(B, dtype=torch.long, device=x0.device)
-    calls = [0]
-
-    # ---- working set (active rows only) -------------------------------------------
-    rows = torch.arange(B, device=x0.device)
-    mode = policy.initial_mode(x0)
-    y = torch.cat([x0, policy.initial_aux(x0)] + ([x0.new_zeros(B, 1)] if with_cost else []), -1)
-    t = torch.zeros(B, **kw)
-    next_k = torch.zeros(B, dtype=torch.long, device=x0.device)
-
-    def split(yy):
-        return yy[:, :n_x], yy[:, n_x:n_x + n_aux]
-
-    def control(tt, yy, mm):
-        x, aux = split(yy)
-        return policy.control(tt, x, aux, mm)
-
-    def make_rhs(mm):
-        def rhs(tt, yy, _rows):
-            x, aux = split(yy)
-            u = policy.control(tt, x, aux, mm)
-            parts = [system.dynamics(x, u), policy.aux_derivative(tt, x, aux, mm)]
-            if with_cost:
-                parts.append(running_cost(x, u).reshape(-1, 1))
-            calls[0] += 1
-            return torch.cat(parts, -1)
-        return rhs
-
-    def guards(tt, yy, mm) -> torch.Tensor:
-        """``(m, 3)``: box excess, goal guard, policy guard; an event fires where one is >= 0."""
-        x, aux = split(yy)
-        m = x.shape[0]
-        g = torch.full((m, 3), -math.inf, **kw)
-        if box is not None:
-            g[:, 0] = torch.maximum(lo - x, x - hi).amax(-1)
-        g[:, 0] = torch.where(torch.isfinite(x).all(-1), g[:, 0], torch.full_like(g[:, 0], math.inf))
-        if goal is not None and stop_at_goal:
-            g[:, 1] = reach_tol - (x - goal).norm(dim=-1)
-        pg = policy.guard(tt, x, aux, mm)
-        if pg is not None:
-            g[:, 2] = pg
-        return g
-
-    def track_closest(sel_rows, tt, yy):
-        if goal is None:
-            return
-        d = (yy[:, :n_x] - goal).norm(dim=-1)
-        better = ~(d >= closest_d[sel_rows])  # NaN (first visit) counts as better
-        closest_d[sel_rows[better]] = d[better]
-        closest_t[sel_rows[better]] = tt[better]
-
-    def fill_grid(r: torch.Tensor, t_hi: torch.Tensor, state_at, mm: torch.Tensor):
-        """Write all pending grid points ``<= t_hi (m,)`` of full-batch rows ``r (m,)``.
-
-        ``state_at(tk (n,), pos (n,)) -> y (n, n_y)`` gives the state at time ``tk`` for
-        position ``pos`` in ``r``; ``mm (m,)`` are the modes in force.
-        """
-        if not K or not r.numel():
-            return
-        k0 = next_k[r]
-        k1 = torch.searchsorted(grid.index_select(0, r), t_hi.unsqueeze(-1), right=True).squeeze(-1)
-        counts = (k1 - k0).clamp_min(0)
-        total = int(counts.sum())
-        if not total:
-            return
-        ends = torch.cumsum(counts, 0)
-        # row position of every pending point (repeat_interleave, without its slow thread-pool path)
-        pos = torch.searchsorted(ends, torch.arange(total, device=r.device), right=True)
-        starts = ends - counts
-        kk = k0[pos] + torch.arange(total, device=r.device) - starts[pos]
-        rr = r[pos]
-        tk = grid[rr, kk]
-        y_k = state_at(tk, pos)
-        x_k, aux_k = split(y_k)
-        out_x[rr, kk] = x_k
-        out_aux[rr, kk] = aux_k
-        out_u[rr, kk] = control(tk, y_k, mm[pos])
-        out_mode[rr, kk] = mm[pos]
-        if with_cost:
-            out_cost[rr, kk] = y_k[:, -1]
-        next_k[r] = torch.maximum(k0, k1)
-
-    def finish(sel: torch.Tensor, codes: torch.Tensor):
-        """Finish working-set positions ``sel`` with event ``codes``."""
-        r = rows[sel]
-        code[r] = codes
-        event_time[r] = t[sel]
-        y_final[r] = y[sel]
-        mode_final[r] = mode[sel]
-        u_final[r] = control(t[sel], y[sel], mode[sel]) if torch.isfinite(y[sel]).all() else nan
-        # grid points at exactly the event time get the final state
-        fill_grid(r, t[sel], lambda tk, pos: y[sel][pos], mode[sel])
-
-    def keep(mask: torch.Tensor):
-        nonlocal rows, mode, y, t, f, h, rejected_last
-        rows, mode, y, t = rows[mask], mode[mask], y[mask], t[mask]
-        f, h, rejected_last = f[mask], h[mask], rejected_last[mask]
-
-    # ---- start: initial transitions and events at t = 0 --------------------------
-    switch_time[mode != 0] = 0.0
-    g0 = guards(t, y, mode)
-    fired = g0[:, 2] >= 0
-    if bool(fired.any()):
-        x, aux = split(y)
-        aux, mode, failed = policy.transition(t, x, aux, mode, fired)
-        y = torch.cat([x, aux, y[:, n_x + n_aux:]], -1)
-        switch_time[fired & ~failed] = 0.0
-    else:
-        failed = torch.zeros(B, dtype=torch.bool, device=x0.device)
-    g0 = guards(t, y, mode)
-    track_closest(rows, t, y)
-    start_code = torch.zeros(B, dtype=torch.long, device=x0.device)
-    start_code[t_end <= 0] = HORIZON
-    start_code[g0[:, 1] >= 0] = REACHED
-    start_code[failed] = POLICY_FAIL
-    start_code[g0[:, 0] >= 0] = LEFT_BOX
-    f = make_rhs(mode)(t, y, rows)
-    n_fev += 1
-    h = torch.zeros(B, **kw)
-    rejected_last = torch.zeros(B, dtype=torch.bool, device=x0.device)
-    ended = start_code > 0
-    if bool(ended.any()):
-        finish(ended.nonzero().squeeze(1), start_code[ended])
-        keep(~ended)
-    # grid points at t = 0
-    fill_grid(rows, t, lambda tk, pos: y[pos], mode)
-
-    # ---- initial step size (Hairer, Norsett & Wanner; as scipy) -------------------
-    if rows.numel():
-        span = t_end[rows] - t
-        if method == "rk4":
-            h = torch.full_like(t, step_size)
-        elif first_step is not None:
-            h = torch.full_like(t, float(first_step))
-        else:
-            ym = y[:, err_mask]
-            scale = atol + ym.abs() * rtol
-            d0 = (ym / scale).pow(2).mean(-1).sqrt()
-            d1 = (f[:, err_mask] / scale).pow(2).mean(-1).sqrt()
-            h0 = torch.where((d0 < 1e-5) | (d1 < 1e-5), torch.full_like(d0, 1e-6), 0.01 * d0 / d1)
-            h0 = torch.minimum(h0, span.clamp_min(1e-12))
-            y1 = y + h0.unsqueeze(-1) * f
-            f1 = make_rhs(mode)(t + h0, y1, rows)
-            n_fev[rows] += 1
-            d2 = ((f1 - f)[:, err_mask] / scale).pow(2).mean(-1).sqrt() / h0
-            dmax = torch.maximum(d1, d2)
-            h1 = torch.where(dmax <= 1e-15, torch.maximum(torch.full_like(h0, 1e-6), h0 * 1e-3),
-                             (0.01 / dmax) ** (1.0 / (DP_ERROR_ORDER + 1)))
-            h = torch.minimum(100 * h0, h1)
-        h = torch.minimum(h, torch.full_like(h, max_step))
+    loop = _ClosedLoop(
+        system, policy, n_x, n_aux, running_cost,
+        torch.as_tensor(box.lower, **kw) if box is not None else None,
+        torch.as_tensor(box.upper, **kw) if box is not None else None,
+        goal, reach_tol, stop_at_goal, kw,
+    )
+    control = _StepControl(method, rtol, atol, step_size, first_step, max_step, err_mask)
+    rec = _Recorder(loop, grid, n_u, n_y, with_cost)
+    ws = _start(loop, rec, x0, t_end)
+    if ws.rows.numel():
+        ws.h = control.initial(loop, rec, ws, t_end)
 
     stepper = dopri5_step if method == "dopri5" else rk4_step
     bar = tqdm(total=B, desc="simulate", leave=False, disable=not progress)
-    bar.update(B - rows.numel())
-    exponent = -1.0 / (DP_ERROR_ORDER + 1)
-
-    # ---- main loop -----------------------------------------------------------------
-    while rows.numel():
-        te = t_end[rows]
-        over = n_steps[rows] >= max_steps
+    bar.update(B - ws.rows.numel())
+    while ws.rows.numel():
+        over = rec.n_steps[ws.rows] >= max_steps
         if bool(over.any()):
-            finish(over.nonzero().squeeze(1), torch.full_like(rows[over], MAX_STEPS))
+            rec.finish(ws, over.nonzero().squeeze(1), torch.full_like(ws.rows[over], MAX_STEPS))
             bar.update(int(over.sum()))
-            keep(~over)
+            ws.keep(~over)
             continue
-        last = h * (1 + 1e-9) >= te - t  # tolerate round-off in t, so no sliver of a last step
-        h_try = torch.where(last, te - t, h)
-        step = stepper(make_rhs(mode), t, y, f, h_try, rows)
-        n_fev[rows] += step.n_fev
-        finite = torch.isfinite(step.y1).all(-1) & torch.isfinite(step.f1).all(-1)
-        if step.error is None:
-            accept = torch.ones_like(finite)
-            err = torch.zeros_like(t)
-        else:
-            scale = atol + torch.maximum(y.abs(), step.y1.abs())[:, err_mask] * rtol
-            err = (step.error[:, err_mask] / scale).pow(2).sum(-1).div(n_err).sqrt()
-            err = torch.where(finite, err, torch.full_like(err, math.inf))
-            accept = err <= 1.0
-        # step-size update (scipy's RK45 rule)
-        if step.error is not None:
-            factor = torch.where(err == 0, torch.full_like(err, _MAX_FACTOR),
-                                 (_SAFETY * err.pow(exponent)).clamp(_MIN_FACTOR, _MAX_FACTOR))
-            factor = torch.where(accept & rejected_last, factor.clamp_max(1.0), factor)
-            factor = torch.where(~accept, factor.clamp(_MIN_FACTOR, 1.0), factor)
-            factor = torch.where(torch.isfinite(err), factor, torch.full_like(err, _MIN_FACTOR))
-            h_next = torch.minimum(h_try * factor, torch.full_like(h_try, max_step))
-        else:
-            h_next = h
-        n_rej[rows[~accept]] += 1
-        rejected_last = ~accept
-
-        end_code = torch.zeros_like(rows)
-        bad = ~finite & (step.error is None)
-        tiny = ~accept & (h_next < 10 * torch.finfo(y.dtype).eps * t.abs().clamp_min(1e-300))
-        end_code[tiny] = UNDERFLOW
-        end_code[bad] = NON_FINITE
-
-        acc = accept.nonzero().squeeze(1)
-        if acc.numel():
-            t1 = torch.where(last[acc], te[acc], t[acc] + h_try[acc])
-            y1, f1 = step.y1[acc], step.f1[acc]
-            s_end = torch.ones_like(t1)
-            g1 = guards(t1, y1, mode[acc])
-            fire = (g1 >= 0).any(-1)
-            which = torch.full_like(acc, -1)
-            if bool(fire.any()):
-                fi = fire.nonzero().squeeze(1)
-                lo_s, hi_s = torch.zeros_like(t1[fi]), torch.ones_like(t1[fi])
-                sel_f = acc[fi]
-                for _ in range(_BISECTIONS):
-                    mid = (lo_s + hi_s) / 2
-                    ym = step.interpolate(mid, sel_f)
-                    gm = guards(t[sel_f] + mid * h_try[sel_f], ym, mode[sel_f]).amax(-1)
-                    up = gm >= 0
-                    hi_s = torch.where(up, mid, hi_s)
-                    lo_s = torch.where(up, lo_s, mid)
-                    if float((hi_s - lo_s).max()) * float(h_try[sel_f].max()) < 1e-15:
-                        break
-                ye = step.interpolate(hi_s, sel_f)
-                te_f = t[sel_f] + hi_s * h_try[sel_f]
-                ge = guards(te_f, ye, mode[sel_f])
-                # which guard fired: box first, then the policy, then the goal
-                w = torch.where(ge[:, 0] >= 0, 0, torch.where(ge[:, 2] >= 0, 2, torch.where(ge[:, 1] >= 0, 1, -1)))
-                # bisection may end on a point where the max guard is >= 0 only by rounding: fall back
-                w = torch.where(w < 0, ge.argmax(-1), w)
-                which[fi] = w
-                t1[fi], y1[fi], s_end[fi] = te_f, ye, hi_s
-            # dense output on the grid for accepted rows, before any transition
-            r_acc = rows[acc]
-            fill_grid(r_acc, t1, _along_step(step, t[acc], h_try[acc], s_end, acc), mode[acc])
-            # commit the accepted step
-            t[acc], y[acc], f[acc] = t1, y1, f1
-            n_steps[r_acc] += 1
-            track_closest(r_acc, t1, y1)
-            ac = end_code[acc]
-            ac = torch.where(last[acc] & (which < 0), torch.full_like(ac, HORIZON), ac)
-            ac = torch.where(which == 1, torch.full_like(ac, REACHED), ac)
-            ac = torch.where(which == 0, torch.full_like(ac, LEFT_BOX), ac)
-            trans = which == 2
-            if bool(trans.any()):
-                ti = acc[trans]
-                x, aux = split(y[ti])
-                aux, new_mode, failed = policy.transition(t[ti], x, aux, mode[ti], torch.ones_like(trans[trans]))
-                again = (policy.guard(t[ti], x, aux, new_mode) >= 0) & ~failed
-                if bool(again.any()):  # the new mode's guard holds at once (e.g. outside the PI region)
-                    aux, new_mode, failed2 = policy.transition(t[ti], x, aux, new_mode, again)
-                    failed = failed | (failed2 & again)
-                y[ti] = torch.cat([x, aux, y[ti, n_x + n_aux:]], -1)
-                mode[ti] = new_mode
-                first = torch.isnan(switch_time[rows[ti]]) & ~failed
-                switch_time[rows[ti][first]] = t[ti][first]
-                sub = ac[trans]
-                sub[failed] = POLICY_FAIL
-                ac[trans] = sub
-                ok = ti[~failed]
-                if ok.numel():
-                    f[ok] = make_rhs(mode[ok])(t[ok], y[ok], rows[ok])
-                    n_fev[rows[ok]] += 1
-            end_code[acc] = ac
-        h = h_next
+        end_code = _advance(loop, rec, ws, control, stepper, t_end)
         ended = end_code > 0
         if bool(ended.any()):
-            finish(ended.nonzero().squeeze(1), end_code[ended])
+            rec.finish(ws, ended.nonzero().squeeze(1), end_code[ended])
             bar.update(int(ended.sum()))
-            keep(~ended)
+            ws.keep(~ended)
     bar.close()
-
-    names = list(EVENTS)
-    names[POLICY_FAIL] = policy.failure_event
-    cost_final = y_final[:, -1] if with_cost else torch.full((B,), nan, **kw)
-    if not with_cost:
-        out_cost.fill_(nan)
-    return SimulationResult(
-        t=grid, x=out_x, u=out_u, aux=out_aux, mode=out_mode, cost=out_cost,
-        event=[names[int(c)] for c in code.cpu()], event_time=event_time,
-        x_final=y_final[:, :n_x], u_final=u_final, aux_final=y_final[:, n_x:n_x + n_aux],
-        mode_final=mode_final, cost_final=cost_final, switch_time=switch_time,
-        closest_distance=closest_d, closest_time=closest_t, n_steps=n_steps, n_rejected=n_rej,
-        n_fev=n_fev, n_calls=calls[0], method=method,
-    )
+    return rec.result(method)
 
 
 def numpy_result(result: SimulationResult) -> dict[str, np.ndarray]:
