@@ -1,7 +1,7 @@
 """Time per batched torch dynamics evaluation (batch 1, 300, 30000) and per CasADi call.
 
     .venv/bin/python bench/dynamics.py
-    .venv/bin/python bench/dynamics.py --compile     # also torch.compile of both formulations
+    .venv/bin/python bench/dynamics.py --compile     # also torch.compile of both formulations (slow to compile)
 
 Rows: ``dynamics`` (the public call: validation plus the Manutec r3's fused formulation,
 ``ManutecR3._torch_dynamics``); ``component-wise`` (the generic ``rhs`` evaluated component by

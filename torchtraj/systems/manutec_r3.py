@@ -20,14 +20,6 @@ X0 = (0.0, -1.5, 0.0, 0.0, 0.0, 0.0)
 X_GOAL = (1.0, -1.95, 1.0, 0.0, 0.0, 0.0)
 RHO = 1e-3
 
-# index tables of the fused formulation (``ManutecR3._torch_dynamics``); M entries (m11, m12, m13, m22, m23, m33)
-_INDEX = {
-    "pair_i": (0, 0, 0, 1, 1, 2), "pair_j": (0, 1, 2, 1, 2, 2),  # qd_i qd_j, i <= j
-    # cofactors (c11, c12, c13, c22, c23, c33) = m[a] m[b] - m[c] m[d]
-    "cof_a": (3, 2, 1, 0, 1, 0), "cof_b": (5, 4, 4, 5, 2, 3),
-    "cof_c": (4, 1, 2, 2, 0, 1), "cof_d": (4, 5, 3, 2, 4, 1),
-    "sym": (0, 1, 2, 1, 3, 4, 2, 4, 5),  # the full 3 x 3 from the six distinct entries
-}
 
 
 def _is_zero(value) -> bool:
@@ -137,11 +129,14 @@ class ManutecR3(ControlSystem):
     def _fused_tables(self) -> dict[str, np.ndarray]:
         """Coefficient tables of the fused torch right-hand side (float64 numpy, built once).
 
-        With the angles ``A = (q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3)``, ``S = sin A``, ``C = cos A``:
-        the six distinct mass-matrix entries ``(m11, m12, m13, m22, m23, m33) = m_const + m_cos C``;
-        Coriolis plus gravity ``c_k + g_k = sum_{p,f} cg[k, p, f] P_p S_f`` with the products
-        ``P = (1, qd1 qd1, qd1 qd2, qd1 qd3, qd2 qd2, qd2 qd3, qd3 qd3)``.  The same equations
-        as :meth:`mass_matrix_terms`, :meth:`gravity_terms` and :func:`christoffel_term`.
+        With the angles ``A = (q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3) = q_23 @ angles``, ``S = sin A``,
+        ``C = cos A``: the six distinct mass-matrix entries ``m = (m11, m12, m13, m22, m23, m33) =
+        m_const + C @ m_cos.T``; gravity ``g = S @ grav.T``; Coriolis ``c = (qd qd^T (x) S) @ cor.T``
+        (all products ``qd_i qd_j S_f``); Cramer's rule: cofactors ``(c11, c12, c13, c22, c23, c33) =
+        (m m^T) @ cof.T`` and ``M^-1 b = ((cofactors b^T) @ adj.T) / det``.  The same equations as
+        :meth:`mass_matrix_terms`, :meth:`gravity_terms`, :func:`christoffel_term` and
+        :func:`~torchtraj.systems.ops.solve_sym3`; every table entry is a model coefficient, a
+        Christoffel weight or +-1.
         """
         cached = self.__dict__.get("_fused")
         if cached is not None:
@@ -149,7 +144,8 @@ class ManutecR3(ControlSystem):
         k = self._coefficients()
         a0, a1, a2, a3, b1, b2 = k["a0"], k["a1"], k["a2"], k["a3"], k["b1"], k["b2"]
         c0, c1, d0, e0, g2, g3 = k["c0"], k["c1"], k["d0"], k["e0"], k["g2"], k["g3"]
-        # features: index 0..5 = angles q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3
+        # trigonometric features 0..5: the angles q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3
+        angles = np.array([[1.0, 0.0, 1.0, 2.0, 2.0, 2.0], [0.0, 1.0, 1.0, 0.0, 1.0, 2.0]])
         m_const = np.array([a0, 0.0, 0.0, c0, d0, e0])
         m_cos = np.array([
             [0.0, a2, 0.0, -a1, -a2, -a3],   # m11
@@ -171,16 +167,28 @@ class ManutecR3(ControlSystem):
             [[d11_2, d12_2, d_b2], [d12_2, zero, zero], [d_b2, zero, zero]],
             [[d11_3, d_b2, d_b2], [d_b2, d22_3, d23_3], [d_b2, d23_3, zero]],
         ])
-        cg = np.zeros((3, 7, 6))
-        cg[1, 0] = [-g2, 0.0, -g3, 0.0, 0.0, 0.0]  # gravity (the constant product P_0 = 1)
+        # c_k + g_k = sum_{p, f} cg[k, p, f] P_p S_f with P = (1, qd_i qd_j for all i, j): gravity at p = 0,
+        # the Coriolis coefficients at the pairs i <= j (the pairs i > j stay zero)
+        cg = np.zeros((3, 10, 6))
+        cg[1, 0] = [-g2, 0.0, -g3, 0.0, 0.0, 0.0]
         cg[2, 0] = [0.0, 0.0, -g3, 0.0, 0.0, 0.0]
-        pairs = [(i, j) for i in range(3) for j in range(i, 3)]
         for kk in range(3):
-            for p, (i, j) in enumerate(pairs, start=1):
-                weight = 0.5 if i == j else 1.0
-                cg[kk, p] += weight * (dM[i][kk][j] + dM[j][kk][i] - dM[kk][i][j])
-        cached = {"m_const": m_const, "m_cos": m_cos, "cg": cg.reshape(3, 42), "gear": np.array(GEAR),
-                  "angles": np.array([[1.0, 0.0, 1.0, 2.0, 2.0, 2.0], [0.0, 1.0, 1.0, 0.0, 1.0, 2.0]])}
+            for i in range(3):
+                for j in range(i, 3):
+                    weight = 0.5 if i == j else 1.0
+                    cg[kk, 1 + 3 * i + j] = weight * (dM[i][kk][j] + dM[j][kk][i] - dM[kk][i][j])
+        # the full symmetric cofactor matrix, entry (k, j) = m[a] m[b] - m[c] m[d], from the products m_p m_q
+        # (index 6 p + q); each column has one +1 and one -1, so the product with it is exact
+        cofactor = {(0, 0): (3, 5, 4, 4), (0, 1): (2, 4, 1, 5), (0, 2): (1, 4, 2, 3),
+                    (1, 1): (0, 5, 2, 2), (1, 2): (1, 2, 0, 4), (2, 2): (0, 3, 1, 1)}
+        cof_t = np.zeros((36, 9))
+        for kk in range(3):
+            for j in range(3):
+                a, b, c, d = cofactor[(min(kk, j), max(kk, j))]
+                cof_t[6 * a + b, 3 * kk + j] += 1.0
+                cof_t[6 * c + d, 3 * kk + j] -= 1.0
+        cached = {"angles": angles, "m_const": m_const, "m_cos": m_cos, "cg": cg.reshape(3, 60), "cof_t": cof_t,
+                  "gear": np.array(GEAR)}
         self.__dict__["_fused"] = cached
         return cached
 
@@ -189,33 +197,35 @@ class ManutecR3(ControlSystem):
         key = (like.dtype, like.device)
         store = self.__dict__.setdefault("_fused_torch", {})
         if key not in store:
-            tensors = {name: torch.as_tensor(v, dtype=like.dtype, device=like.device)
-                       for name, v in self._fused_tables().items()}
-            tensors.update({name: torch.tensor(v, device=like.device) for name, v in _INDEX.items()})
-            store[key] = tensors
+            store[key] = {name: torch.as_tensor(v, dtype=like.dtype, device=like.device)
+                          for name, v in self._fused_tables().items()}
         return store[key]
 
     def __getstate__(self):  # the tensor caches are rebuilt lazily (they may live on a GPU)
         return {k: v for k, v in super().__getstate__().items() if not k.startswith("_fused")}
 
     def _torch_dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """Fused torch right-hand side: about 30 kernels on ``(..., k)`` blocks instead of ~150 on ``(...)``."""
+        """Fused torch right-hand side: about 20 kernels on ``(B, k)`` blocks (the component-wise :meth:`rhs`
+        costs about 150 kernels on ``(B,)``, dispatch-bound at the simulator's batch sizes).
+
+        Multi-term sums are row-wise reductions, so a row's result does not depend on the batch it is
+        in; the two matrix products (angles, cofactors) are exact.  Equations: :meth:`_fused_tables`.
+        """
+        batch = x.shape[:-1]
         tb = self._fused_tensors(x)
-        q23, qd = x[..., 1:3], x[..., 3:]
-        ang = q23[..., :1] * tb["angles"][0] + q23[..., 1:] * tb["angles"][1]  # (..., 6), exact
+        x, u = x.reshape(-1, 6), u.reshape(-1, 3)
+        n = x.shape[0]
+        qd = x[:, 3:]
+        ang = x[:, 1:3] @ tb["angles"]  # (B, 6), exact: sums of two multiples by 0, 1 or 2
         S, C = torch.sin(ang), torch.cos(ang)
-        m = (C.unsqueeze(-2) * tb["m_cos"]).sum(-1) + tb["m_const"]  # (..., 6) distinct M entries
-        prods = qd.index_select(-1, tb["pair_i"]) * qd.index_select(-1, tb["pair_j"])  # (..., 6)
-        P = torch.cat([torch.ones_like(prods[..., :1]), prods], -1)  # (..., 7)
-        PS = (P.unsqueeze(-1) * S.unsqueeze(-2)).flatten(-2)  # (..., 42)
-        b = tb["gear"] * u - (PS.unsqueeze(-2) * tb["cg"]).sum(-1)  # F(u) - c - g, (..., 3)
-        # Cramer's rule on the symmetric M: cofactors, determinant, M^-1 b = cof b / det
-        cof = (m.index_select(-1, tb["cof_a"]) * m.index_select(-1, tb["cof_b"])
-               - m.index_select(-1, tb["cof_c"]) * m.index_select(-1, tb["cof_d"]))  # (c11, c12, c13, c22, c23, c33)
-        det = (m[..., :3] * cof[..., :3]).sum(-1, keepdim=True)
-        cof_full = cof.index_select(-1, tb["sym"]).unflatten(-1, (3, 3))
-        qdd = (cof_full * b.unsqueeze(-2)).sum(-1) / det
-        return torch.cat([qd, qdd], -1)
+        m = (C.unsqueeze(-2) * tb["m_cos"]).sum(-1) + tb["m_const"]  # (B, 6) distinct entries of M
+        P = torch.cat([torch.ones_like(qd[:, :1]), (qd.unsqueeze(-1) * qd.unsqueeze(-2)).reshape(n, 9)], -1)
+        PS = (P.unsqueeze(-1) * S.unsqueeze(-2)).reshape(n, 1, 60)
+        b = tb["gear"] * u - (PS * tb["cg"]).sum(-1)  # F(u) - c - g, (B, 3)
+        cof = ((m.unsqueeze(-1) * m.unsqueeze(-2)).reshape(n, 36) @ tb["cof_t"]).reshape(n, 3, 3)
+        det = (m[:, :3] * cof[:, 0]).sum(-1, keepdim=True)
+        qdd = (cof * b.unsqueeze(-2)).sum(-1) / det  # M^-1 b by Cramer's rule
+        return torch.cat([qd, qdd], -1).reshape(*batch, 6)
 
     # --- problem data -----------------------------------------------------------------
     def holding_control(self, x) -> np.ndarray:
