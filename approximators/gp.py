@@ -66,25 +66,28 @@ def _exact_settings():
     )
 
 
-def _correlation(kernel: str, zs: torch.Tensor, z: torch.Tensor, z_sq: torch.Tensor) -> torch.Tensor:
-    """Unit-scale kernel ``(n_out, n, N)`` between scaled test ``zs (n_out, n, d)`` and train ``z (n_out, N, d)``.
+def _correlation(kernel: str, zs: torch.Tensor, z_aug_t: torch.Tensor) -> torch.Tensor:
+    """Unit-scale kernel ``(n_out, n, N)`` between scaled test inputs ``zs (n_out, n, d)`` and the training set.
 
-    ``z_sq (n_out, 1, N)`` holds the squared norms of the scaled training inputs.  Squared distances
-    come from one batched matrix product (``|a|^2 + |b|^2 - 2 a.b``, clamped at 0), as GPyTorch's
-    ``sq_dist`` computes them; the kernels are GPyTorch's RBF and Matern formulas.
+    ``z_aug_t (n_out, d + 2, N)`` holds the scaled training inputs ``z`` augmented as ``(z, 1, -|z|^2 / 2)``:
+    one batched product with ``(zs, -|zs|^2 / 2, 1)`` gives ``-|zs - z|^2 / 2`` (the expansion GPyTorch's
+    ``sq_dist`` uses, clamped so that distances are non-negative); the kernels are GPyTorch's RBF and Matern
+    formulas.  Without autograd the exponent is computed in place (three passes over the result in all).
     """
-    d2 = torch.baddbmm(z_sq, zs, z.transpose(-1, -2), alpha=-2.0).add_(zs.square().sum(-1, keepdim=True))
-    d2 = d2.clamp_min(0.0)
+    aug = torch.cat([zs, zs.square().sum(-1, keepdim=True).mul(-0.5), torch.ones_like(zs[..., :1])], -1)
+    e = torch.bmm(aug, z_aug_t)  # -d^2 / 2
+    in_place = not e.requires_grad
+    e = e.clamp_max_(0.0) if in_place else e.clamp_max(0.0)
     if kernel == "rbf":
-        return d2.mul(-0.5).exp()
-    r = d2.clamp_min(1e-30).sqrt()
+        return e.exp_() if in_place else e.exp()
+    r = e.mul(-2.0).clamp_min_(1e-30).sqrt_() if in_place else e.mul(-2.0).clamp_min(1e-30).sqrt()
     if kernel == "matern12":
         return r.neg().exp()
     if kernel == "matern32":
         sr = r.mul(math.sqrt(3.0))
         return sr.add(1.0).mul(sr.neg().exp())
     sr = r.mul(math.sqrt(5.0))
-    return sr.add(1.0).add(d2.mul(5.0 / 3.0)).mul(sr.neg().exp())
+    return sr.add(1.0).sub(e.mul(10.0 / 3.0)).mul(sr.neg().exp())  # 1 + sqrt5 r + 5/3 r^2, r^2 = -2 e
 
 
 def _prediction_cache(x: torch.Tensor, lengthscale: torch.Tensor, outputscale: torch.Tensor, mean: torch.Tensor,
@@ -106,7 +109,8 @@ def _prediction_cache(x: torch.Tensor, lengthscale: torch.Tensor, outputscale: t
         "jitter": torch.tensor(jitter),
         "lengthscale": ls,
         "z": z,
-        "z_sq": z.square().sum(-1).unsqueeze(1),  # (n_out, 1, N)
+        "z_aug_t": torch.cat([z, torch.ones_like(z[..., :1]), z.square().sum(-1, keepdim=True).mul(-0.5)],
+                             -1).transpose(-1, -2).contiguous(),  # (n_out, d + 2, N)
         "alpha_scaled": (outputscale.reshape(-1, 1, 1) * alpha).contiguous(),  # (n_out, N, 1)
         "mean3": mean.reshape(-1, 1, 1),
         "outputscale3": outputscale.reshape(-1, 1, 1),
@@ -497,14 +501,20 @@ class ExactGP(Approximator):
     def _cross(self, xs: torch.Tensor) -> torch.Tensor:
         """Cross covariance ``(n_out, n, N)`` between test ``xs (n, d)`` and training inputs."""
         c = self._cache
-        return _correlation(self.kernel, xs.unsqueeze(0) / c["lengthscale"], c["z"], c["z_sq"]) * c["outputscale3"]
+        return _correlation(self.kernel, xs.unsqueeze(0) / c["lengthscale"], c["z_aug_t"]) * c["outputscale3"]
+
+    def _block_rows(self) -> int:
+        """Test points per kernel block: ``chunk_size`` at most, and a block ``(n_out, rows, N)`` of about 1 MiB
+        (cache-sized; larger blocks make every elementwise pass a trip to memory)."""
+        n_out, n_train = self._cache["z"].shape[:2]
+        return max(1, min(self.chunk_size, max(32, (1 << 20) // (8 * n_out * n_train))))
 
     def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
         """Fast path: ``m + k(x*, X) alpha`` from the cached scaled inputs, in plain torch ops."""
         c = self._cache
         out = []
-        for chunk in xn.split(self.chunk_size):
-            k0 = _correlation(self.kernel, chunk.unsqueeze(0) / c["lengthscale"], c["z"], c["z_sq"])
+        for chunk in xn.split(self._block_rows()):
+            k0 = _correlation(self.kernel, chunk.unsqueeze(0) / c["lengthscale"], c["z_aug_t"])
             out.append(torch.baddbmm(c["mean3"], k0, c["alpha_scaled"]).squeeze(-1).T)
         return out[0] if len(out) == 1 else torch.cat(out)
 
@@ -512,7 +522,7 @@ class ExactGP(Approximator):
         means, variances = [], []
         c = self._cache
         L = c["L"]
-        for chunk in xn.split(self.chunk_size):
+        for chunk in xn.split(self.chunk_size):  # the triangular solve prefers many right-hand sides
             ks = self._cross(chunk)
             means.append(torch.baddbmm(c["mean3"], ks, c["alpha"]).squeeze(-1).T)
             v = torch.linalg.solve_triangular(L, ks.transpose(-1, -2), upper=False)
