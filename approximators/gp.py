@@ -8,6 +8,15 @@ Adam, warm-started from the previous fit.  After a fit the train covariance
 cached ``alpha = (K + s^2 I)^-1 (y - m)`` and variances the exact triangular
 solves ``k(x,x) - k_*^T (K + s^2 I)^-1 k_*`` (GPyTorch's fast predictive
 variances are not used).  Everything runs in float64 by default.
+
+Predictions take a fast path in plain torch: the cache also holds the training inputs
+scaled by each output's lengthscales, and the cross kernel is one batched matrix
+product plus the kernel's elementwise formula (no GPyTorch objects per call); it agrees
+with GPyTorch's ``covar_module`` to round-off (``tests/test_gp_fast_path.py``).
+
+With ``refit_every > 1`` (and optionally ``refit_nll_threshold``) fits between
+hyperparameter optimisations keep the hyperparameters and extend the Cholesky factor
+by the new points (a block update; ``tests/test_gp_incremental.py``).
 """
 
 from __future__ import annotations
