@@ -3,6 +3,7 @@
     .venv/bin/python bench/targets.py              # GP prediction, dynamics, 300 rollouts, torchdiffeq
     .venv/bin/python bench/targets.py --loop       # plus the 30-trajectory Manutec r3 GP learning run
     .venv/bin/python bench/targets.py --device cuda  # the simulator and the GP on a GPU (where present)
+    .venv/bin/python bench/targets.py --policy results/paper/full__gp__seed0/run   # a learned GP policy
 
 Needs the ``bench`` extra (``pip install -e .[bench]``: torchdiffeq) for the baseline integrator.
 
@@ -12,7 +13,8 @@ Needs the ``bench`` extra (``pip install -e .[bench]``: torchdiffeq) for the bas
 3. Manutec r3 dynamics at batch 300: the fused formulation vs the component-wise one (issue 13 asks
    for "well under" the old 430 us; the ratio is the robust figure).
 4. 300 closed-loop rollouts of 3 t_f (3 x 0.5 s) under an exact-GP policy with 700 points (the PD-law
-   policy of ``bench/simulate.py``), DOPRI5 at rtol 1e-8, atol 1e-9: target <= 5 s.
+   policy of ``bench/simulate.py``, or with ``--policy RUN`` the GP a learning run ended with), DOPRI5 at
+   rtol 1e-8, atol 1e-9, from the paper's distance groups around ``x_0``: target <= 5 s.
 5. The same batch and policy through ``torchdiffeq.odeint`` (dopri5, same tolerances; one step size
    for the whole batch and its RMS norm over the batch): target ours / torchdiffeq <= 1.
 6. With ``--loop``: the recommended 30-trajectory learning run (``configs/manutec_r3_gp.yaml``),
@@ -84,9 +86,14 @@ def dynamics_target(device: str) -> tuple[float, float, float]:
     return fused, comp, comp / fused
 
 
-def rollout_targets(device: str, n_train: int, horizon: float, repeats: int):
+def rollout_targets(device: str, n_train: int, horizon: float, repeats: int, run: str | None = None):
     system = ManutecR3()
-    gp = fit_gp(system, n_train, seed=0)
+    if run is None:
+        gp = fit_gp(system, n_train, seed=0)
+    else:
+        from torchtraj import load_policy
+
+        gp = load_policy(run).approximator
     x0 = torch.tensor(distance_group_starts(system, 50, seed=1)).to(device)
     if device != "cpu":
         gp.to(device)
@@ -147,6 +154,7 @@ def main() -> None:
     parser.add_argument("--gp-sizes", type=int, nargs="+", default=[500, 1000, 2000])
     parser.add_argument("--gp-batches", type=int, nargs="+", default=[1, 10, 100, 300])
     parser.add_argument("--n-train", type=int, default=700)
+    parser.add_argument("--policy", default=None, help="a Manutec r3 GP run directory: roll out its learned policy")
     parser.add_argument("--horizon", type=float, default=1.5, help="3 t_f with t_f about 0.5 s")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--loop", action="store_true", help="also the 30-trajectory learning runs (minutes)")
@@ -165,8 +173,10 @@ def main() -> None:
     print(f"   fused {fused * 1e6:.0f} us, component-wise {comp * 1e6:.0f} us")
     results.append(("dynamics batch 300: component-wise / fused", f"{ratio:.2f} ({fused * 1e6:.0f} us)",
                     "well under 430 us", None))
-    print(f"4-5. 300 rollouts of {args.horizon:g} s, GP policy with {args.n_train} points:")
-    t_ours, t_diffeq, err, events, n_gp = rollout_targets(args.device, args.n_train, args.horizon, args.repeats)
+    what = f"learned GP policy of {args.policy}" if args.policy else f"PD-law GP policy with {args.n_train} points"
+    print(f"4-5. 300 rollouts of {args.horizon:g} s, {what}:")
+    t_ours, t_diffeq, err, events, n_gp = rollout_targets(args.device, args.n_train, args.horizon, args.repeats,
+                                                          args.policy)
     print(f"   ours {t_ours:.2f} s, events {events}")
     results.append((f"300 rollouts, GP {n_gp} points [s]", f"{t_ours:.2f}", "<= 5", t_ours <= 5))
     if t_diffeq is not None:
