@@ -80,15 +80,15 @@ def _correlation(kernel: str, zs: torch.Tensor, z_aug_t: torch.Tensor) -> torch.
 
     ``z_aug_t (n_out, d + 2, N)`` holds the scaled training inputs ``z`` augmented as ``(z, 1, -|z|^2 / 2)``:
     one batched product with ``(zs, -|zs|^2 / 2, 1)`` gives ``-|zs - z|^2 / 2`` (the expansion GPyTorch's
-    ``sq_dist`` uses, clamped so that distances are non-negative); the kernels are GPyTorch's RBF and Matern
-    formulas.  Without autograd the exponent is computed in place (three passes over the result in all).
+    ``sq_dist`` uses; clamped to non-negative distances for the Matern kernels); the kernels are GPyTorch's
+    RBF and Matern formulas.  Without autograd the RBF exponent is taken in place (two passes over the result).
     """
     aug = torch.cat([zs, zs.square().sum(-1, keepdim=True).mul(-0.5), torch.ones_like(zs[..., :1])], -1)
-    e = torch.bmm(aug, z_aug_t)  # -d^2 / 2
+    e = torch.bmm(aug, z_aug_t)  # -d^2 / 2, up to round-off (which may make it slightly positive at d = 0)
     in_place = not e.requires_grad
-    e = e.clamp_max_(0.0) if in_place else e.clamp_max(0.0)
-    if kernel == "rbf":
+    if kernel == "rbf":  # exp of a round-off-positive exponent is 1 + O(1e-16): no clamp pass needed
         return e.exp_() if in_place else e.exp()
+    e = e.clamp_max_(0.0) if in_place else e.clamp_max(0.0)
     r = e.mul(-2.0).clamp_min_(1e-30).sqrt_() if in_place else e.mul(-2.0).clamp_min(1e-30).sqrt()
     if kernel == "matern12":
         return r.neg().exp()
