@@ -405,11 +405,10 @@ class ExactGP(Approximator):
             mean = (raw_mean - u_norm.mean) / u_norm.std
         # a kept value that crosses its bound in the new units is put just inside it (then the old block changed)
         margin = 1.0 + 1e-8
-        clamped = bool((lengthscale <= self.lengthscale_lower * margin).any()) and self.lengthscale_lower > 0
-        clamped = clamped or bool((noise <= self.noise_lower * margin).any())
-        if self.lengthscale_lower > 0:
-            lengthscale = lengthscale.clamp_min(self.lengthscale_lower * margin)
-        noise = noise.clamp_min(self.noise_lower * margin)
+        inside_ls = lengthscale.clamp_min(self.lengthscale_lower * margin if self.lengthscale_lower > 0 else 0.0)
+        inside_noise = noise.clamp_min(self.noise_lower * margin)
+        clamped = not (torch.equal(inside_ls, lengthscale) and torch.equal(inside_noise, noise))
+        lengthscale, noise = inside_ls, inside_noise
         model = self._build(xn, un, self._hyper)
         n_out = un.shape[1]
         model.covar_module.base_kernel.lengthscale = lengthscale.reshape(n_out, 1, -1)
