@@ -49,13 +49,17 @@ def sync(device: str) -> None:
 
 
 def best_time(fn, repeats: int, device: str = "cpu") -> float:
-    best = float("inf")
+    """Best wall time of ``repeats`` calls; the CPU time of that call is kept in ``best_time.cpu``."""
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
         sync(device)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         sync(device)
-        best = min(best, time.perf_counter() - t)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        if wall < best:
+            best, best_cpu = wall, cpu
+    best_time.cpu = best_cpu
     return best
 
 
@@ -80,9 +84,11 @@ def dynamics_target(device: str) -> tuple[float, float, float]:
     def many(fn, k=50):
         return lambda: [fn(x, u) for _ in range(k)]
 
+    fused = comp = float("inf")
     with torch.no_grad():
-        fused = best_time(many(robot.dynamics), 5, device) / 50
-        comp = best_time(many(lambda a, b: ControlSystem._torch_dynamics(robot, a, b)), 5, device) / 50
+        for _ in range(10):  # interleaved, so that a burst of load hits both alike
+            fused = min(fused, best_time(many(robot.dynamics), 1, device) / 50)
+            comp = min(comp, best_time(many(lambda a, b: ControlSystem._torch_dynamics(robot, a, b)), 1, device) / 50)
     return fused, comp, comp / fused
 
 
@@ -106,6 +112,7 @@ def rollout_targets(device: str, n_train: int, horizon: float, repeats: int, run
         res = simulate(system, policy, x0, horizon, rtol=1e-8, atol=1e-9)
 
     t_ours = best_time(ours, repeats, device)
+    cpu_ours = best_time.cpu
     t_diffeq, err = None, None
     try:
         from torchdiffeq import odeint
@@ -131,7 +138,7 @@ def rollout_targets(device: str, n_train: int, horizon: float, repeats: int, run
         err = float((out["x"][keep] - res.x_final[keep]).abs().max()) if bool(keep.any()) else float("nan")
         print(f"   torchdiffeq dopri5: {calls[0] // repeats} batched calls per run; ours {res.n_calls}")
     events = {e: res.event.count(e) for e in sorted(set(res.event))}
-    return t_ours, t_diffeq, err, events, gp.n_train
+    return t_ours, cpu_ours, t_diffeq, err, events, gp.n_train
 
 
 def loop_target(refit_every: int | None) -> float:
@@ -175,10 +182,12 @@ def main() -> None:
                     "well under 430 us", None))
     what = f"learned GP policy of {args.policy}" if args.policy else f"PD-law GP policy with {args.n_train} points"
     print(f"4-5. 300 rollouts of {args.horizon:g} s, {what}:")
-    t_ours, t_diffeq, err, events, n_gp = rollout_targets(args.device, args.n_train, args.horizon, args.repeats,
-                                                          args.policy)
-    print(f"   ours {t_ours:.2f} s, events {events}")
-    results.append((f"300 rollouts, GP {n_gp} points [s]", f"{t_ours:.2f}", "<= 5", t_ours <= 5))
+    t_ours, cpu_ours, t_diffeq, err, events, n_gp = rollout_targets(args.device, args.n_train, args.horizon,
+                                                                    args.repeats, args.policy)
+    print(f"   ours {t_ours:.2f} s wall, {cpu_ours:.2f} s CPU (one thread: the idle-machine wall time), "
+          f"events {events}")
+    results.append((f"300 rollouts, GP {n_gp} points, wall [s]", f"{t_ours:.2f}", "<= 5", t_ours <= 5))
+    results.append((f"300 rollouts, GP {n_gp} points, CPU [s]", f"{cpu_ours:.2f}", "<= 5", cpu_ours <= 5))
     if t_diffeq is not None:
         print(f"   torchdiffeq {t_diffeq:.2f} s; max |x_final - ours| over rows that ran to the horizon {err:.1e}")
         results.append(("simulator / torchdiffeq dopri5", f"{t_ours / t_diffeq:.2f}", "<= 1", t_ours <= t_diffeq))
