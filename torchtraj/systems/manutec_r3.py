@@ -19,6 +19,8 @@ U_MAX = (7.5, 7.5, 7.5)
 X0 = (0.0, -1.5, 0.0, 0.0, 0.0, 0.0)
 X_GOAL = (1.0, -1.95, 1.0, 0.0, 0.0, 0.0)
 RHO = 1e-3
+#: largest batch (rows) for the fused torch right-hand side; larger batches go component-wise
+FUSED_MAX_BATCH = 512
 
 
 
@@ -210,11 +212,15 @@ class ManutecR3(ControlSystem):
 
         Multi-term sums are row-wise reductions, so a row's result does not depend on the batch it is
         in; the two matrix products (angles, cofactors) are exact.  Equations: :meth:`_fused_tables`.
+        Batches above :data:`FUSED_MAX_BATCH` rows use the component-wise formulation (the two agree to
+        round-off).
         """
         batch = x.shape[:-1]
-        tb = self._fused_tensors(x)
         x, u = x.reshape(-1, 6), u.reshape(-1, 3)
         n = x.shape[0]
+        if n > FUSED_MAX_BATCH:  # the fused blocks do ~10x the arithmetic: wasteful once dispatch is amortised
+            return super()._torch_dynamics(x, u).reshape(*batch, 6)
+        tb = self._fused_tensors(x)
         qd = x[:, 3:]
         ang = x[:, 1:3] @ tb["angles"]  # (B, 6), exact: sums of two multiples by 0, 1 or 2
         S, C = torch.sin(ang), torch.cos(ang)
