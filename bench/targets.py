@@ -10,8 +10,9 @@ Needs the ``bench`` extra (``pip install -e .[bench]``: torchdiffeq) for the bas
 1. GP mean vs the same-size dense computation (scaled ``cdist``, ``exp``, the product with
    ``alpha``), worst ratio over batches 1 ... 300 and 500 ... 2000 training points: target <= 2.
 2. GP mean + exact variance vs the dense computation plus the triangular solve: target <= 3.
-3. Manutec r3 dynamics at batch 300: the fused formulation vs the component-wise one (issue 13 asks
-   for "well under" the old 430 us; the ratio is the robust figure).
+3. Manutec r3 dynamics at batch 300: the fused right-hand side vs the component-wise one, both without
+   the input validation of ``dynamics`` (issue 13 asks for "well under" the old 430 us; the ratio is the
+   robust figure).
 4. 300 closed-loop rollouts of 3 t_f (3 x 0.5 s) under an exact-GP policy with 700 points (the PD-law
    policy of ``bench/simulate.py``, or with ``--policy RUN`` the GP a learning run ended with), DOPRI5 at
    rtol 1e-8, atol 1e-9, from the paper's distance groups around ``x_0``: target <= 5 s.
@@ -87,7 +88,7 @@ def dynamics_target(device: str) -> tuple[float, float, float]:
     fused = comp = float("inf")
     with torch.no_grad():
         for _ in range(10):  # interleaved, so that a burst of load hits both alike
-            fused = min(fused, best_time(many(robot.dynamics), 1, device) / 50)
+            fused = min(fused, best_time(many(robot._torch_dynamics), 1, device) / 50)
             comp = min(comp, best_time(many(lambda a, b: ControlSystem._torch_dynamics(robot, a, b)), 1, device) / 50)
     return fused, comp, comp / fused
 
