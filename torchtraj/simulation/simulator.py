@@ -371,18 +371,20 @@ def _locate_events(loop: _ClosedLoop, step, ws: _WorkingSet, h_try: torch.Tensor
     fi = fire.nonzero().squeeze(1)
     lo_s, hi_s = torch.zeros_like(t1[fi]), torch.ones_like(t1[fi])
     sel_f = acc[fi]
+    t_f, h_f, mode_f = t[sel_f], h_try[sel_f], mode[sel_f]
+    h_max = float(h_f.max())
     for _ in range(_BISECTIONS):
         mid = (lo_s + hi_s) / 2
         ym = step.interpolate(mid, sel_f)
-        gm = loop.guards(t[sel_f] + mid * h_try[sel_f], ym, mode[sel_f]).amax(-1)
+        gm = loop.guards(t_f + mid * h_f, ym, mode_f).amax(-1)
         up = gm >= 0
         hi_s = torch.where(up, mid, hi_s)
         lo_s = torch.where(up, lo_s, mid)
-        if float((hi_s - lo_s).max()) * float(h_try[sel_f].max()) < 1e-15:
+        if float((hi_s - lo_s).max()) * h_max < 1e-15:
             break
     ye = step.interpolate(hi_s, sel_f)
-    te_f = t[sel_f] + hi_s * h_try[sel_f]
-    ge = loop.guards(te_f, ye, mode[sel_f])
+    te_f = t_f + hi_s * h_f
+    ge = loop.guards(te_f, ye, mode_f)
     # which guard fired: box first, then the policy, then the goal
     w = torch.where(ge[:, 0] >= 0, 0, torch.where(ge[:, 2] >= 0, 2, torch.where(ge[:, 1] >= 0, 1, -1)))
     # bisection may end on a point where the max guard is >= 0 only by rounding: fall back
