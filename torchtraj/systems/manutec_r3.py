@@ -19,6 +19,9 @@ U_MAX = (7.5, 7.5, 7.5)
 X0 = (0.0, -1.5, 0.0, 0.0, 0.0, 0.0)
 X_GOAL = (1.0, -1.95, 1.0, 0.0, 0.0, 0.0)
 RHO = 1e-3
+#: largest batch (rows) for the fused torch right-hand side; larger batches go component-wise
+FUSED_MAX_BATCH = 512
+
 
 
 def _is_zero(value) -> bool:
@@ -124,6 +127,112 @@ class ManutecR3(ControlSystem):
         torque = [GEAR[i] * u[i] for i in range(3)]
         qdd = solve_sym3(M, [torque[i] - coriolis[i] - g[i] for i in range(3)])
         return [qd[0], qd[1], qd[2], *qdd]
+
+    # --- fused torch formulation ------------------------------------------------------
+    def _fused_tables(self) -> dict[str, np.ndarray]:
+        """Coefficient tables of the fused torch right-hand side (float64 numpy, built once).
+
+        With the angles ``A = (q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3) = q_23 @ angles``, ``S = sin A``,
+        ``C = cos A``: the six distinct mass-matrix entries ``m = (m11, m12, m13, m22, m23, m33) =
+        m_const + C @ m_cos.T``; gravity ``g = S @ grav.T``; Coriolis ``c = (qd qd^T (x) S) @ cor.T``
+        (all products ``qd_i qd_j S_f``); Cramer's rule: cofactors ``(c11, c12, c13, c22, c23, c33) =
+        (m m^T) @ cof.T`` and ``M^-1 b = ((cofactors b^T) @ adj.T) / det``.  The same equations as
+        :meth:`mass_matrix_terms`, :meth:`gravity_terms`, :func:`christoffel_term` and
+        :func:`~torchtraj.systems.ops.solve_sym3`; every table entry is a model coefficient, a
+        Christoffel weight or +-1.
+        """
+        cached = self.__dict__.get("_fused")
+        if cached is not None:
+            return cached
+        k = self._coefficients()
+        a0, a1, a2, a3, b1, b2 = k["a0"], k["a1"], k["a2"], k["a3"], k["b1"], k["b2"]
+        c0, c1, d0, e0, g2, g3 = k["c0"], k["c1"], k["d0"], k["e0"], k["g2"], k["g3"]
+        # trigonometric features 0..5: the angles q2, q3, q2+q3, 2q2, 2q2+q3, 2q2+2q3
+        angles = np.array([[1.0, 0.0, 1.0, 2.0, 2.0, 2.0], [0.0, 1.0, 1.0, 0.0, 1.0, 2.0]])
+        m_const = np.array([a0, 0.0, 0.0, c0, d0, e0])
+        m_cos = np.array([
+            [0.0, a2, 0.0, -a1, -a2, -a3],   # m11
+            [-b1, 0.0, -b2, 0.0, 0.0, 0.0],  # m12
+            [0.0, 0.0, -b2, 0.0, 0.0, 0.0],  # m13
+            [0.0, c1, 0.0, 0.0, 0.0, 0.0],   # m22
+            [0.0, a2, 0.0, 0.0, 0.0, 0.0],   # m23
+            np.zeros(6),                     # m33
+        ])
+        zero = np.zeros(6)
+        d11_2 = np.array([0.0, 0.0, 0.0, 2 * a1, 2 * a2, 2 * a3])
+        d11_3 = np.array([0.0, -a2, 0.0, 0.0, a2, 2 * a3])
+        d12_2 = np.array([b1, 0.0, b2, 0.0, 0.0, 0.0])
+        d_b2 = np.array([0.0, 0.0, b2, 0.0, 0.0, 0.0])  # d12_3 = d13_2 = d13_3 = b2 s23
+        d22_3 = np.array([0.0, -c1, 0.0, 0.0, 0.0, 0.0])
+        d23_3 = np.array([0.0, -a2, 0.0, 0.0, 0.0, 0.0])
+        dM = np.array([  # dM[i][k][j] = dM_kj / dq_i, as sine coefficients
+            [[zero] * 3] * 3,
+            [[d11_2, d12_2, d_b2], [d12_2, zero, zero], [d_b2, zero, zero]],
+            [[d11_3, d_b2, d_b2], [d_b2, d22_3, d23_3], [d_b2, d23_3, zero]],
+        ])
+        # c_k + g_k = sum_{p, f} cg[k, p, f] P_p S_f with P = (1, qd_i qd_j for all i, j): gravity at p = 0,
+        # the Coriolis coefficients at the pairs i <= j (the pairs i > j stay zero)
+        cg = np.zeros((3, 10, 6))
+        cg[1, 0] = [-g2, 0.0, -g3, 0.0, 0.0, 0.0]
+        cg[2, 0] = [0.0, 0.0, -g3, 0.0, 0.0, 0.0]
+        for kk in range(3):
+            for i in range(3):
+                for j in range(i, 3):
+                    weight = 0.5 if i == j else 1.0
+                    cg[kk, 1 + 3 * i + j] = weight * (dM[i][kk][j] + dM[j][kk][i] - dM[kk][i][j])
+        # the full symmetric cofactor matrix, entry (k, j) = m[a] m[b] - m[c] m[d], from the products m_p m_q
+        # (index 6 p + q); each column has one +1 and one -1, so the product with it is exact
+        cofactor = {(0, 0): (3, 5, 4, 4), (0, 1): (2, 4, 1, 5), (0, 2): (1, 4, 2, 3),
+                    (1, 1): (0, 5, 2, 2), (1, 2): (1, 2, 0, 4), (2, 2): (0, 3, 1, 1)}
+        cof_t = np.zeros((36, 9))
+        for kk in range(3):
+            for j in range(3):
+                a, b, c, d = cofactor[(min(kk, j), max(kk, j))]
+                cof_t[6 * a + b, 3 * kk + j] += 1.0
+                cof_t[6 * c + d, 3 * kk + j] -= 1.0
+        cached = {"angles": angles, "m_const": m_const, "m_cos": m_cos, "cg": cg.reshape(3, 60), "cof_t": cof_t,
+                  "gear": np.array(GEAR)}
+        self.__dict__["_fused"] = cached
+        return cached
+
+    def _fused_tensors(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`_fused_tables` as tensors in ``like``'s dtype and device (cached per dtype/device)."""
+        key = (like.dtype, like.device)
+        store = self.__dict__.setdefault("_fused_torch", {})
+        if key not in store:
+            store[key] = {name: torch.as_tensor(v, dtype=like.dtype, device=like.device)
+                          for name, v in self._fused_tables().items()}
+        return store[key]
+
+    def __getstate__(self):  # the tensor caches are rebuilt lazily (they may live on a GPU)
+        return {k: v for k, v in super().__getstate__().items() if not k.startswith("_fused")}
+
+    def _torch_dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Fused torch right-hand side: about 20 kernels on ``(B, k)`` blocks (the component-wise :meth:`rhs`
+        costs about 150 kernels on ``(B,)``, dispatch-bound at the simulator's batch sizes).
+
+        Multi-term sums are row-wise reductions, so a row's result does not depend on the batch it is
+        in; the two matrix products (angles, cofactors) are exact.  Equations: :meth:`_fused_tables`.
+        Batches above :data:`FUSED_MAX_BATCH` rows use the component-wise formulation (the two agree to
+        round-off).
+        """
+        batch = x.shape[:-1]
+        x, u = x.reshape(-1, 6), u.reshape(-1, 3)
+        n = x.shape[0]
+        if n > FUSED_MAX_BATCH:  # the fused blocks do ~10x the arithmetic: wasteful once dispatch is amortised
+            return super()._torch_dynamics(x, u).reshape(*batch, 6)
+        tb = self._fused_tensors(x)
+        qd = x[:, 3:]
+        ang = x[:, 1:3] @ tb["angles"]  # (B, 6), exact: sums of two multiples by 0, 1 or 2
+        S, C = torch.sin(ang), torch.cos(ang)
+        m = (C.unsqueeze(-2) * tb["m_cos"]).sum(-1) + tb["m_const"]  # (B, 6) distinct entries of M
+        P = torch.cat([torch.ones_like(qd[:, :1]), (qd.unsqueeze(-1) * qd.unsqueeze(-2)).reshape(n, 9)], -1)
+        PS = (P.unsqueeze(-1) * S.unsqueeze(-2)).reshape(n, 1, 60)
+        b = tb["gear"] * u - (PS * tb["cg"]).sum(-1)  # F(u) - c - g, (B, 3)
+        cof = ((m.unsqueeze(-1) * m.unsqueeze(-2)).reshape(n, 36) @ tb["cof_t"]).reshape(n, 3, 3)
+        det = (m[:, :3] * cof[:, 0]).sum(-1, keepdim=True)
+        qdd = (cof * b.unsqueeze(-2)).sum(-1) / det  # M^-1 b by Cramer's rule
+        return torch.cat([qd, qdd], -1).reshape(*batch, 6)
 
     # --- problem data -----------------------------------------------------------------
     def holding_control(self, x) -> np.ndarray:
