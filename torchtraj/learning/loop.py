@@ -32,10 +32,10 @@ from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError, NoSuccessError, OutOfBoundsError, ShapeError, StoreError
 from torchtraj.io import atomic_write_bytes
-from torchtraj.learning.context import make_flow, make_rollout
+from torchtraj.learning.context import StrategySimulation, make_flow, make_rollout
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.runinfo import RunInfo
-from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
+from torchtraj.learning.settings import HermiteSimpson, Transcription
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
@@ -74,6 +74,17 @@ def _set_rng_state(state: dict) -> None:
     np.random.set_state((npy["name"], npy["key"].numpy().astype(np.uint32), npy["pos"], npy["has_gauss"],
                          npy["cached_gaussian"]))
     random.setstate((py["version"], tuple(int(v) for v in py["state"].tolist()), py["gauss_next"]))
+
+
+def nearest(trajectories: dict, x_start: np.ndarray):
+    """The stored successful trajectory whose start is nearest to ``x_start (n_x,)`` (or None)."""
+    best, best_d = None, np.inf
+    for traj in trajectories.values():
+        if traj.success:
+            d = float(np.linalg.norm(traj.x_start - x_start))
+            if d < best_d:
+                best, best_d = traj, d
+    return best
 
 
 class LearningLoop:
