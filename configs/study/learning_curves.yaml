@@ -11,6 +11,7 @@
 out: results/curves
 base_configs:
   gp: configs/manutec_r3_gp.yaml
+  gp_incremental: configs/manutec_r3_gp_incremental.yaml   # lever: hyperparameters refitted every 5th trajectory
   ensemble: configs/manutec_r3_ensemble.yaml
 scenarios:
   full: configs/scenarios/seeded/full.yaml              # adjoint on ||lambda|| (method.md)
@@ -26,8 +27,10 @@ scenarios:
 grid:   # one block per seed, so that a partly done study has every scenario at its first seeds
   - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
      approximators: [gp], seeds: [0]}
+  - {scenarios: [full_dagger], approximators: [ensemble], seeds: [0]}
   - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
      approximators: [gp], seeds: [1]}
+  - {scenarios: [full, full_dagger], approximators: [gp_incremental], seeds: [0, 1, 2]}
   - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
      approximators: [gp], seeds: [2]}
   - {scenarios: [full, halton, full_dagger, uniform_ball, latin_hypercube, full_c], approximators: [ensemble],

@@ -1,10 +1,6 @@
-# lightning.pytorch==2.6.6
 seed_everything: 0
 trainer:
-  run_dir: /work/main/results/levers/full__gp__seed0/run
-  progress: false
-  logger: none
-  log_level: INFO
+  run_dir: /work/main/results/curves/full__gp__seed0/run
 model:
   class_path: approximators.ExactGP
   init_args:
@@ -24,6 +20,8 @@ model:
     data_filter: null
     seed: 0
     dtype: float64
+    refit_every: 1
+    refit_nll_threshold: null
 system:
   class_path: torchtraj.systems.ManutecR3
   init_args:
@@ -72,3 +70,4 @@ points_per_trajectory: 40
 point_spacing: uniform
 max_failures: null
 simulation: null
+handover: configs/handover/manutec_r3_paper.yaml
