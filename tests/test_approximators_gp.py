@@ -148,8 +148,13 @@ def test_add_data_uses_qr_filter_with_current_kernel():
     gp.fit(x, u)
     dup = x[:10] + 1e-12
     report = gp.add_data(dup, u[:10])
-    assert report.filter.n_offered == 10 and report.filter.n_kept + (10 - report.filter.n_kept) == 10
-    assert report.filter.n_total <= 60  # near-duplicates add no independent column
+    assert report.filter.n_offered == 10
+    # the 60 points are independent; each near-duplicate kept replaces its twin: no column is added
+    assert report.filter.n_total == gp.n_train == 60
+    assert report.filter.n_kept == report.filter.n_dropped_train
+    kept, _ = gp.training_data
+    sites = torch.cdist(kept, x).argmin(1)
+    assert sorted(sites.tolist()) == list(range(60))  # every original site once, by itself or its twin
     x_new, u_new = make_data(10, seed=9)
     report = gp.add_data(3.0 + x_new, u_new)  # far away: independent
     assert report.filter.n_kept == 10
