@@ -13,6 +13,7 @@ import torch
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
+from tests.figures import bar_heights, box_count, saved_figures, tick_labels  # noqa: F401 (fixture)
 from torchtraj.errors import ConfigError, StoreError
 from torchtraj.evaluation import ReferenceCase, compare_runs, evaluate, evaluate_cases, load_testset, resolve_policy
 from torchtraj.ocp.store import TrajectoryStore
@@ -77,7 +78,7 @@ def test_metrics_of_a_policy_that_reproduces_its_references():
     assert rollouts[0]["t"][-1] == pytest.approx(table["event_time"][0])
 
 
-def test_evaluate_writes_table_summary_and_figures(tmp_path, monkeypatch):
+def test_evaluate_writes_table_summary_and_figures(tmp_path, monkeypatch, saved_figures):  # noqa: F811
     store = TrajectoryStore(tmp_path / "testset")
     for case in di_cases():
         store.write(case.key, case.trajectory, meta={"group": case.group, "distance": case.distance})
@@ -99,13 +100,39 @@ def test_evaluate_writes_table_summary_and_figures(tmp_path, monkeypatch):
     assert on_disk["groups"]["g2"]["events"] == {"left_box": 1}
     assert on_disk["settings"]["n_cases"] == 3
     for name in ("fig2_evaluation.png", "fig3_evaluation.png", "trajectories_joint_space.png"):
-        assert (out / name).stat().st_size > 10_000
+        assert (out / name).is_file()
+    # Fig. 2: successes per group (2 of 2 in g1, 0 of 1 in g2), one box per group in each metric panel
+    bars, *panels = saved_figures["fig2_evaluation.png"].axes[:4]
+    assert bar_heights(bars) == [2, 0] and tick_labels(bars) == ["g1", "g2"]
+    assert bars.get_ylabel() == "successes" and bars.get_ylim() == pytest.approx((0, 2 * 1.05))
+    assert [ax.get_title() for ax in panels] == ["final distance (13)", "end-time ratio (14)", "NMSE (15)"]
+    assert [box_count(ax) for ax in panels] == [2, 2, 2] and all(tick_labels(ax) == ["g1", "g2"] for ax in panels)
+    # Fig. 3: one box per policy, labelled by the output folder
+    fig3 = saved_figures["fig3_evaluation.png"].axes
+    assert [box_count(ax) for ax in fig3] == [1, 1, 1] and all(tick_labels(ax) == ["eval"] for ax in fig3)
+    assert fig3[2].get_title() == "end time in simulation [s]"
+    # the rollouts: per state a solid closed loop (up to its event) and a dashed reference (up to t_f,ref)
+    joint = saved_figures["trajectories_joint_space.png"].axes
+    assert [ax.get_title() for ax in joint] == ["p", "v"] and joint[0].get_xlabel() == "t [s]"
+    for i, ax in enumerate(joint):
+        solid = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+        dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+        assert len(solid) == len(dashed) == 2
+        for k in range(2):  # rollouts of cases a and b
+            assert solid[k].get_xdata()[-1] == pytest.approx(table["event_time"][k])
+            np.testing.assert_allclose(solid[k].get_ydata()[0], di_cases()[k].trajectory.x[0, i])
+            assert dashed[k].get_xdata()[-1] == pytest.approx(T_REF)
     assert not (out / "tip_path_cartesian.png").exists()  # no kinematic chain for the double integrator
     # a second run side by side (Fig. 3 comparison)
     evaluate("di_policy:make", tmp_path / "testset", tmp_path / "eval_rk4", system="double_integrator",
              method="rk4", step_size=5e-3, n_plot=0, progress=False)
     paths = compare_runs([out, tmp_path / "eval_rk4"], tmp_path / "compare", labels=["dopri5", "rk4"])
-    assert all(p.stat().st_size > 10_000 for p in paths)
+    assert all(p.is_file() for p in paths)
+    bars = saved_figures["fig2_compare.png"].axes[0]
+    assert bar_heights(bars) == [2, 0, 2, 0]  # per policy, per group
+    assert [t.get_text() for t in bars.get_legend().get_texts()] == ["dopri5", "rk4"]
+    assert all(tick_labels(ax) == ["dopri5", "rk4"] and box_count(ax) == 2
+               for ax in saved_figures["fig3_compare.png"].axes)
     rk4 = pd.read_csv(tmp_path / "eval_rk4" / "per_trajectory.csv")
     assert np.allclose(rk4["end_time"], table["end_time"], atol=1e-4)
 
@@ -142,7 +169,7 @@ def _near_goal_cases(system, policy, n=2):
     return cases
 
 
-def test_handover_on_the_manutec_r3(tmp_path):
+def test_handover_on_the_manutec_r3(tmp_path, saved_figures):  # noqa: F811
     system = ManutecR3()
     approx = _GravityPD(system)
     cases = _near_goal_cases(system, LearnedPolicy(approx, system.control_box))
@@ -162,10 +189,18 @@ def test_handover_on_the_manutec_r3(tmp_path):
     assert list(table["event"]) == ["reached_goal"] * 2
     from torchtraj.evaluation import plots
 
-    assert plots.plot_tip_path(rollouts, system, tmp_path / "tip.png").stat().st_size > 10_000
+    assert plots.plot_tip_path(rollouts, system, tmp_path / "tip.png").is_file()
+    ax = saved_figures["tip.png"].axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_zlabel()) == ("x [m]", "y [m]", "z [m]")
+    lines = ax.get_lines()
+    assert len(lines) == 4  # per rollout: closed loop (solid) and reference (dashed)
+    tip_goal = system.end_effector(torch.as_tensor(system.x_goal)[None]).numpy()[0]
+    for solid in lines[::2]:
+        x, y, z = solid.get_data_3d()
+        assert np.linalg.norm(np.array([x[-1], y[-1], z[-1]]) - tip_goal) < 1e-2  # both runs end at the goal
 
 
-def test_optimal_manutec_r3_references(tmp_path):
+def test_optimal_manutec_r3_references(tmp_path, saved_figures):  # noqa: F811
     """Two real optimal references (direct collocation + IPOPT) through the whole pipeline."""
     from torchtraj.ocp import DirectCollocation
 
@@ -187,9 +222,12 @@ def test_optimal_manutec_r3_references(tmp_path):
     assert bool((table["end_time"] <= 3 * table["t_f_ref"] + 1e-12).all())
     assert bool((table["nmse"] > 0).all()) and bool(np.isfinite(table["cost_ratio"]).all())
     assert summary["groups"]["d0.05"]["n"] == 2
-    for name in ("fig2_evaluation.png", "fig3_evaluation.png", "trajectories_joint_space.png",
-                 "tip_path_cartesian.png"):
-        assert (tmp_path / "eval" / name).stat().st_size > 10_000
+    bars = saved_figures["fig2_evaluation.png"].axes[0]
+    assert bar_heights(bars) == [0] and tick_labels(bars) == ["d0.05"]  # no success within 3 t_f
+    joint = saved_figures["trajectories_joint_space.png"].axes
+    assert len(joint) == 6 and [ax.get_title() for ax in joint] == list(system.state_names)
+    assert all(len(ax.get_lines()) == 4 for ax in joint)
+    assert len(saved_figures["tip_path_cartesian.png"].axes[0].get_lines()) == 4
 
 
 def test_policy_and_testset_errors(tmp_path):

@@ -3,8 +3,10 @@
 import json
 from pathlib import Path
 
+import pandas as pd
 import yaml
 
+from tests.figures import bar_heights, box_count, saved_figures  # noqa: F401 (fixture)
 from torchtraj.cli import TorchTrajCLI
 from torchtraj.ocp.testsets import generate_testset
 from torchtraj.study import run_study, write_report
@@ -12,7 +14,19 @@ from torchtraj.study import run_study, write_report
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
-def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path):
+def markdown_tables(text: str) -> list[pd.DataFrame]:
+    """The pipe tables of a markdown text, in order, as frames of strings."""
+    tables, block = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            block.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif block:
+            tables.append(pd.DataFrame(block[2:], columns=block[0]))
+            block = []
+    return tables
+
+
+def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path, saved_figures):  # noqa: F811
     testset = tmp_path / "testset"
     generate_testset(name="distance_groups", out=testset, n_per_group=1, system="double_integrator",
                      intervals=20, executor="serial", progress=False)
@@ -46,10 +60,34 @@ def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path):
     report_cfg = yaml.safe_load((CONFIGS / "study" / "tiny_report.yaml").read_text())
     report_cfg["study"] = tmp_path / "study"
     report = write_report(**report_cfg)
-    text = report.read_text()
-    assert "| full | gp | 1 |" in text and "| noSim | mc_dropout | 1 |" in text
-    assert (tmp_path / "study" / "fig2_scenarios.png").stat().st_size > 10_000
-    assert (tmp_path / "study" / "fig3_approximators.png").stat().st_size > 10_000
+    tables = markdown_tables(report.read_text())
+    successes = {name: pd.read_csv(tmp_path / "study" / name / "distance_groups" / "per_trajectory.csv")
+                 for name in names}
+    # fig2's table: successes per distance group of the two gp cells, as counted from their tables
+    groups = tables[0]
+    assert list(groups.columns) == ["group", "full", "noSim"] and len(groups) == 6  # d0.05 ... d0.3
+    for column, cell in (("full", "full__gp__seed0"), ("noSim", "noSim__gp__seed0")):
+        counted = successes[cell].groupby("group", sort=False)["success"].sum()
+        assert groups.set_index("group")[column].astype(int).to_dict() == counted.astype(int).to_dict()
+    # fig3's table: one row per policy with its number of test trajectories and successes
+    fig3 = tables[1].set_index("policy")
+    assert list(fig3.index) == ["gp", "mc_dropout"] and list(fig3["n"].astype(int)) == [6, 6]
+    assert float(fig3.loc["mc_dropout", "successes"]) == successes["full__mc_dropout__seed0"]["success"].sum()
+    # the comparison: every (scenario, approximator) with one seed and its success count
+    comparison = tables[2].set_index(["scenario", "approximator"])
+    assert sorted(comparison.index) == [("full", "gp"), ("full", "mc_dropout"), ("noSim", "gp"),
+                                        ("noSim", "mc_dropout")]
+    for name in names:
+        scenario, approximator, _ = name.split("__")
+        row = comparison.loc[(scenario, approximator)]
+        assert int(row["seeds"]) == 1
+        assert float(row["successes"]) == successes[name]["success"].sum()
+    for figure in ("fig2_scenarios.png", "fig3_approximators.png"):
+        assert (tmp_path / "study" / figure).is_file()
+    assert [box_count(ax) for ax in saved_figures["fig3_approximators.png"].axes] == [2, 2, 2]
+    assert bar_heights(saved_figures["fig2_scenarios.png"].axes[0]) == [
+        *successes["full__gp__seed0"].groupby("group", sort=False)["success"].sum(),
+        *successes["noSim__gp__seed0"].groupby("group", sort=False)["success"].sum()]
 
 
 def test_study_and_report_configs_parse():
