@@ -1,6 +1,7 @@
 """The learning loop: a tiny end-to-end run, failed solves, run directory, resuming after SIGKILL."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -16,8 +17,10 @@ import torchtraj
 from approximators import Approximator, ExactGP
 from torchtraj.errors import ConfigError
 from torchtraj.learning import HermiteSimpson, LearningLoop
+from torchtraj.learning.context import make_rollout
+from torchtraj.learning.settings import StrategySimulation
 from torchtraj.ocp.store import TrajectoryStore
-from torchtraj.strategies import AdjointStrategy, FixedStarts, HaltonStrategy, SimulationStrategy
+from torchtraj.strategies import AdjointStrategy, FixedStarts, HaltonStrategy, SimulationStrategy, StrategyContext
 from torchtraj.systems import DoubleIntegrator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,11 +66,26 @@ def test_run_directory_holds_everything_and_the_policy_loads(tmp_path):
     u = policy(x)
     assert u.shape == (2, 1) and bool((u.abs() <= 1.0).all())
     torch.testing.assert_close(u, Approximator.load(run / "approximator.pt").predict_mean(x).clamp(-1, 1))
-    # the first trajectory's data are fitted: the policy reproduces the optimal control there
-    traj = TrajectoryStore(run / "trajectories").read("attempt_0000")
-    _, xs, us = traj.sample(40)
-    err = (policy(torch.as_tensor(xs)) - torch.as_tensor(us)).abs().mean()
-    assert float(err) < 0.1
+    # which strategy proposed which start: the double integrator's co-state norm has no interior peak
+    # (no adjoint candidate); the simulation strategy's candidate comes from the first trajectory and
+    # the approximator fitted on it; then Halton's first point x0 + 0.3 (0, -1)
+    assert [r["strategy"] for r in result.records] == ["initial", "simulation", "halton"]
+    starts = [np.array(json.loads(r["x_start"])) for r in result.records]
+    first = TrajectoryStore(run / "trajectories").read("attempt_0000")
+    fitted = Approximator.load(run / "approximators" / "attempt_0000.pt")
+    problem = loop.problem
+    ctx = StrategyContext(problem.x_start, problem.state_box, fitted, problem.x_goal,
+                          rollout=make_rollout(loop.system, fitted, problem.control_box, StrategySimulation()))
+    (expected, _), = SimulationStrategy().raw_candidates(first, ctx)
+    np.testing.assert_allclose(starts[1], expected, atol=1e-9)
+    np.testing.assert_allclose(starts[2], [1.0, -0.3], atol=1e-12)
+    # the policy on optimal trajectories it was not trained on (measured mean errors 0.034 and 0.042)
+    solver = HermiteSimpson(intervals=15).build(loop.system, problem)
+    for x_start in ([1.1, -0.1], [0.9, -0.2]):
+        traj = solver.solve(np.array(x_start))
+        _, xs, us = traj.sample(33)
+        err = (policy(torch.as_tensor(xs)) - torch.as_tensor(us)).abs().mean()
+        assert traj.success and float(err) < 0.1, (x_start, float(err))
     # resuming with other settings is refused; a larger budget continues the run
     with pytest.raises(ConfigError, match="other settings"):
         tiny_loop(run, [HaltonStrategy()], budget=4).run()
