@@ -1,0 +1,153 @@
+"""Every shipped config runs end to end at a tiny size: the budget and the test-set size are
+overridden, nothing else.  The double-integrator and pendulum configs and one Manutec r3 chain
+(quickstart: test set, fit, evaluation) run by default; the other Manutec r3 configs are ``slow``.
+
+``COVERED`` maps every file under configs/ to the test that runs it, and a test checks that
+no shipped config is left out.
+"""
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from approximators import Approximator
+from torchtraj.cli import main
+from torchtraj.ocp.store import TrajectoryStore
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+QUIET = ["--trainer.progress", "false", "--trainer.logger", "none"]
+MANUTEC_FITS = ["manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml"]
+SCENARIOS = sorted(p.relative_to(CONFIGS / "scenarios").as_posix() for p in (CONFIGS / "scenarios").rglob("*.yaml"))
+
+COVERED = {
+    "double_integrator_gp.yaml": "test_cli_subcommands.py::test_fit_and_evaluate_subcommands",
+    "double_integrator_mc_dropout.yaml": "test_cli_subcommands.py::test_study_with_two_seeds_...",
+    "testsets/double_integrator_tiny.yaml": "test_cli_subcommands.py::testset",
+    "study/tiny.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
+    "study/tiny_report.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
+    "pendulum_gp.yaml": "test_fit_runs_pendulum",
+    "quickstart.yaml": "test_quickstart_chain",
+    "testsets/quickstart.yaml": "test_quickstart_chain",
+    "evaluate/quickstart.yaml": "test_quickstart_chain",
+    **{name: f"test_manutec_fit_runs[{name}] (slow)" for name in MANUTEC_FITS},
+    **{f"scenarios/{name}": f"test_scenario_runs[{name}] (slow)" for name in SCENARIOS},
+    "testsets/distance_groups.yaml": "test_manutec_testsets_run (slow)",
+    "testsets/previous_work.yaml": "test_manutec_testsets_run (slow)",
+    "study/paper.yaml": "test_paper_study_and_report_run (slow)",
+    "study/paper_report.yaml": "test_paper_study_and_report_run (slow)",
+}
+
+
+def test_every_shipped_config_is_run_by_a_test():
+    shipped = {p.relative_to(CONFIGS).as_posix() for p in CONFIGS.rglob("*.yaml")}
+    assert shipped == set(COVERED), (sorted(shipped - set(COVERED)), sorted(set(COVERED) - shipped))
+
+
+def fit(run_dir, *configs, budget=2):
+    args = ["fit"]
+    for config in configs:
+        args += ["--config", str(config)]
+    main([*args, "--trainer.run_dir", str(run_dir), "--budget", str(budget), *QUIET])
+    return pd.read_csv(Path(run_dir) / "log.csv")
+
+
+def check_run(run_dir, log, budget=2):
+    assert int(log["success"].sum()) == budget and log["strategy"].iloc[0] == "initial"
+    approx = Approximator.load(Path(run_dir) / "approximator.pt")
+    assert approx.is_fitted and approx.n_train == int(log["n_train"].iloc[-1]) > 0
+    resolved = yaml.safe_load((Path(run_dir) / "config.yaml").read_text())
+    assert resolved["budget"] == budget
+    return resolved
+
+
+def test_fit_runs_pendulum(tmp_path):
+    log = fit(tmp_path / "run", CONFIGS / "pendulum_gp.yaml")
+    resolved = check_run(tmp_path / "run", log)
+    assert resolved["system"]["class_path"] == "torchtraj.systems.Pendulum"
+
+
+def test_quickstart_chain(tmp_path):
+    """The README's quick start on the Manutec r3 at budget 2 and one test trajectory per group."""
+    testset = tmp_path / "testset"
+    main(["testset", "--config", str(CONFIGS / "testsets" / "quickstart.yaml"), "--out", str(testset),
+          "--n_per_group", "1", "--progress", "false"])
+    store = TrajectoryStore(testset)
+    assert len(store.keys()) == 6
+    run = tmp_path / "run"
+    log = fit(run, CONFIGS / "quickstart.yaml")
+    resolved = check_run(run, log)
+    assert resolved["system"]["class_path"] == "torchtraj.systems.ManutecR3"
+    out = tmp_path / "evaluation"
+    main(["evaluate", "--config", str(CONFIGS / "evaluate" / "quickstart.yaml"), "--policy", str(run),
+          "--testset", str(testset), "--out_dir", str(out), "--limit", "2", "--n_plot", "1", "--progress", "false"])
+    table = pd.read_csv(out / "per_trajectory.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(table) == 2 and summary["settings"]["handover"] is False and summary["settings"]["n_cases"] == 2
+    assert set(table["event"]) <= {"horizon", "reached_goal", "left_box", "step_size_underflow", "max_steps"}
+    # the closest approach is never farther than the start (a policy of budget 2 may not get closer)
+    from torchtraj.systems import ManutecR3
+
+    goal = ManutecR3().point_to_point().x_goal
+    for row in table.itertuples():
+        start = store.read(row.key).x_start
+        assert 0 <= row.end_time <= row.event_time
+        assert 0 < row.final_distance <= float(((start - goal) ** 2).sum() ** 0.5) + 1e-12
+    assert (out / "tip_path_cartesian.png").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", MANUTEC_FITS)
+def test_manutec_fit_runs(tmp_path, name):
+    check_run(tmp_path / "run", fit(tmp_path / "run", CONFIGS / name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_runs(tmp_path, name):
+    overlay = yaml.safe_load((CONFIGS / "scenarios" / name).read_text())
+    log = fit(tmp_path / "run", CONFIGS / "manutec_r3_gp.yaml", CONFIGS / "scenarios" / name)
+    resolved = check_run(tmp_path / "run", log)
+    assert [s["class_path"] for s in resolved["strategies"]] == [s["class_path"] for s in overlay["strategies"]]
+    # the second start came from the scenario's first strategy that had a candidate
+    names = {s["class_path"].rsplit(".", 1)[1] for s in overlay["strategies"]}
+    assert log["strategy"].iloc[1] in {n.replace("Strategy", "").lower() for n in names} | {"goal_ball"}
+
+
+@pytest.mark.slow
+def test_manutec_testsets_run(tmp_path):
+    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(tmp_path / "dg"),
+          "--n_per_group", "1", "--progress", "false"])
+    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(tmp_path / "pw"),
+          "--n_total", "2", "--progress", "false"])
+    assert len(TrajectoryStore(tmp_path / "dg").keys()) == 6 and len(TrajectoryStore(tmp_path / "pw").keys()) == 2
+
+
+@pytest.mark.slow
+def test_paper_study_and_report_run(tmp_path):
+    """configs/study/paper.yaml at budget 2 on tiny test sets (one seed in the approximator block),
+    then configs/study/paper_report.yaml on it."""
+    dg, pw = tmp_path / "dg", tmp_path / "pw"
+    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(dg),
+          "--n_per_group", "1", "--progress", "false"])
+    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(pw),
+          "--n_total", "2", "--progress", "false"])
+    paper = yaml.safe_load((CONFIGS / "study" / "paper.yaml").read_text())
+    evaluations = {name: {**spec, "testset": str(dg if spec["testset"].endswith("distance_groups") else pw)}
+                   for name, spec in paper["evaluations"].items()}
+    grid = [dict(block, seeds=[0]) for block in paper["grid"]]
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text(yaml.safe_dump({
+        "out": str(tmp_path / "paper"), "evaluations": evaluations, "grid": grid, "fit_overrides": ["--budget", "2"],
+        "base_configs": {k: str(ROOT / v) for k, v in paper["base_configs"].items()},
+        "scenarios": {k: str(ROOT / v) for k, v in paper["scenarios"].items()}}))
+    main(["study", "--config", str(CONFIGS / "study" / "paper.yaml"), "--config", str(overlay)])
+    records = json.loads((tmp_path / "paper" / "cells.json").read_text())
+    assert len(records) == 12 and all("error" not in r for r in records)
+    main(["report", "--config", str(CONFIGS / "study" / "paper_report.yaml"), "--study", str(tmp_path / "paper")])
+    text = (tmp_path / "paper" / "report.md").read_text()
+    for name in ("fig2_scenarios", "fig2_scenarios_adjoint_components", "fig3_previous_gp_lqr", "fig2_approximators"):
+        assert f"## {name}" in text and (tmp_path / "paper" / f"{name}.png").is_file()
