@@ -28,6 +28,6 @@ packages=("$@")
 for p in "${packages[@]}"; do
   [[ -n "${GLOB[$p]:-}" ]] || { echo "unknown package $p (one of ${!GLOB[*]})" >&2; exit 2; }
   echo "== mutating $p (${GLOB[$p]})"
-  OMP_NUM_THREADS=1 nice "$MUTMUT" run --max-children "${MUTATION_JOBS:-2}" "${GLOB[$p]}"
+  OMP_NUM_THREADS=1 TORCHTRAJ_TEST_THREADS=1 nice "$MUTMUT" run --max-children "${MUTATION_JOBS:-2}" "${GLOB[$p]}"
 done
 "$MUTMUT" results

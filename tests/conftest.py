@@ -9,7 +9,9 @@ import torch
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
-torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+# TORCHTRAJ_TEST_THREADS=1 keeps torch's thread pool unstarted, so that a process forked from the
+# test process (mutmut's mutant workers, scripts/mutation.sh) does not deadlock in it
+torch.set_num_threads(int(os.environ.get("TORCHTRAJ_TEST_THREADS", max(1, min(2, os.cpu_count() or 1)))))
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 

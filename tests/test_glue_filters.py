@@ -72,3 +72,114 @@ def test_gp_variance_scales_with_the_square_of_the_output_scale():
     torch.testing.assert_close(pb.mean, pa.mean * s, rtol=1e-6, atol=0)
     torch.testing.assert_close(pb.variance, pa.variance * s**2, rtol=1e-6, atol=0)
     assert bool((pa.variance > 0).all())
+
+
+# --- the default kernel, kernel_matrix and the filters' edge cases (mutation-checked) -------------
+def rbf_by_hand(x, lengthscale):
+    """exp(-|z_i - z_j|^2 / 2), z = x / (std * lengthscale) per column (population std; 1 where it is 0)."""
+    x = np.asarray(x, dtype=np.float64)
+    std = x.std(axis=0) if len(x) > 1 else np.ones(x.shape[1])
+    std = np.where(std > 1e-12, std, 1.0)
+    z = x / (std * lengthscale)
+    d2 = ((z[:, None, :] - z[None, :, :]) ** 2).sum(-1)
+    return np.exp(-0.5 * d2)
+
+
+@pytest.mark.parametrize("n, d", [(6, 3), (2, 2), (5, 1), (1, 3)])
+def test_default_kernel_by_hand(n, d):
+    from approximators.filters import kernel_matrix
+
+    gen = np.random.default_rng(n + d)
+    x = gen.normal(size=(n, d)) * np.array([0.2, 3.0, 0.05][:d]) + 1.0
+    if d == 3 and n > 1:
+        x[:, 2] = 0.7  # a constant column keeps std 1
+    for lengthscale in (0.7, 2.5):
+        K = kernel_matrix(None, torch.as_tensor(x), lengthscale)
+        assert K.dtype == np.float64 and K.shape == (n, n)
+        np.testing.assert_allclose(K, rbf_by_hand(x, lengthscale), rtol=1e-12, atol=1e-300)
+    # float32 inputs: the kernel is computed in float64 (of the float32 values)
+    x32 = torch.as_tensor(x, dtype=torch.float32)
+    np.testing.assert_allclose(kernel_matrix(None, x32, 0.7), rbf_by_hand(x32.double().numpy(), 0.7), rtol=1e-12)
+
+
+class KernelOnly:
+    """An object with a kernel_matrix and no is_fitted flag: its kernel is used."""
+
+    def kernel_matrix(self, a, b):
+        return 3.0 * rbf(a, b, 0.5)
+
+
+def test_kernel_matrix_sources():
+    from linear_operator import to_linear_operator
+
+    from approximators.filters import kernel_matrix
+
+    x = torch.linspace(0, 2, 5, dtype=torch.float64).reshape(-1, 1)
+    # a single kernel is used as it is (no normalisation), an object's kernel_matrix without is_fitted too
+    np.testing.assert_allclose(kernel_matrix(lambda a, b: 5.0 * rbf(a, b), x, 1.0), 5.0 * rbf(x, x).numpy())
+    np.testing.assert_allclose(kernel_matrix(KernelOnly(), x, 1.0), 3.0 * rbf(x, x, 0.5).numpy())
+    # an unfitted GP has no kernel yet: the default kernel
+    np.testing.assert_allclose(kernel_matrix(ExactGP(), x, 0.8), rbf_by_hand(x.numpy(), 0.8), rtol=1e-12)
+    # a lazy (linear-operator) kernel and a float32 one come back as dense float64
+    lazy = kernel_matrix(lambda a, b: to_linear_operator(rbf(a, b)), x, 1.0)
+    np.testing.assert_allclose(lazy, rbf(x, x).numpy())
+    low = kernel_matrix(lambda a, b: rbf(a, b).float(), x, 1.0)
+    assert low.dtype == np.float64
+    # a batch of kernels: the mean of the unit-diagonal ones
+    batch = lambda a, b: torch.stack([2.0 * rbf(a, b, 1.0), 0.5 * rbf(a, b, 0.3)])  # noqa: E731
+    expected = (rbf(x, x, 1.0) + rbf(x, x, 0.3)).numpy() / 2
+    np.testing.assert_allclose(kernel_matrix(batch, x, 1.0), expected, rtol=1e-12)
+    from torchtraj.errors import ConfigError, ShapeError
+
+    with pytest.raises(ShapeError, match="for 5 points"):
+        kernel_matrix(lambda a, b: torch.ones(4, 4), x, 1.0)
+    with pytest.raises(ConfigError, match="float"):
+        kernel_matrix(2.0, x, 1.0)
+
+
+@pytest.mark.parametrize("filter_cls", [QRFilter, PivotedCholeskyFilter])
+def test_kernel_filters_edge_cases(filter_cls):
+    one = torch.tensor([[0.3, 0.1]], dtype=torch.float64)
+    assert filter_cls().select(None, one).keep.tolist() == [0]  # a single point is kept
+    empty = torch.zeros(0, 2, dtype=torch.float64)
+    result = filter_cls().select(None, empty)
+    assert result.keep.tolist() == [] and result.n_total == 0
+    x = torch.tensor([[0.0], [1.0], [2.0]], dtype=torch.float64)
+    # exactly independent columns (identity kernel, R_00 = 1): all kept
+    assert filter_cls(tol=1e-9).select(x[:1], x[1:], kernel=lambda a, b: torch.eye(len(a))).keep.tolist() == [0, 1, 2]
+    # rank one (every column equal): one column stands for all
+    assert filter_cls(tol=1e-9).select(None, x, kernel=lambda a, b: torch.ones(len(a), len(b))).n_total == 1
+    # a zero kernel carries no information: one column is kept
+    assert filter_cls(tol=1e-9).select(None, x, kernel=lambda a, b: torch.zeros(len(a), len(b))).n_total == 1
+
+
+def test_qr_rule_is_strict():
+    # |R_11| = tol |R_00| exactly: not kept (the rule is |R_kk| > tol |R_00|)
+    assert qr_independent_columns(np.diag([1.0, 0.125]), 0.125).tolist() == [0]
+    assert qr_independent_columns(np.diag([1.0, 0.125]), 0.124).tolist() == [0, 1]
+
+
+def test_distance_filter_details():
+    from approximators import DistanceFilter, KeepAll, make_filter
+    from approximators.filters import filter_from_config
+    from torchtraj.errors import ConfigError
+
+    # the default threshold 0.01: 0.005 away is rejected, 0.02 away kept
+    x_train = torch.tensor([[0.0, 0.0]], dtype=torch.float64)
+    x_new = torch.tensor([[0.005, 0.0], [0.0, 0.02]], dtype=torch.float64)
+    assert DistanceFilter().select(x_train, x_new).keep.tolist() == [0, 2]
+    # exactly at the threshold is not "closer than": kept (from training points and from accepted new ones)
+    x_new = torch.tensor([[0.5], [1.0], [1.25]], dtype=torch.float64)
+    assert DistanceFilter(0.5).select(torch.zeros(1, 1, dtype=torch.float64), x_new).keep.tolist() == [0, 1, 2]
+    # float32 inputs work (distances in float64)
+    r32 = DistanceFilter(0.1).select(torch.zeros(2, 1), torch.tensor([[0.05], [0.5]]))
+    assert r32.keep.tolist() == [0, 1, 3]
+    assert KeepAll().select(torch.zeros(1, 1, dtype=torch.float64), x_new).n_offered == 3
+    with pytest.raises(ConfigError, match="min_distance"):
+        DistanceFilter(-0.1)
+    with pytest.raises(ConfigError, match="svd"):
+        make_filter("svd")
+    with pytest.raises(ConfigError, match="class_path"):
+        filter_from_config({"init_args": {}})
+    with pytest.raises(ConfigError):
+        filter_from_config({"class_path": "approximators.filters.NoSuchFilter"})
