@@ -13,12 +13,17 @@ import scipy.linalg
 import torch
 
 from torchtraj.box import Box
+from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.learning.context import make_flow, make_rollout
 from torchtraj.learning.settings import StrategySimulation, nearest
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.strategies import (
     AdjointStrategy,
     Candidate,
+    FixedStarts,
+    GoalBallStrategy,
+    HaltonStrategy,
+    LatinHypercubeStrategy,
     RoundRobin,
     SensitivityStrategy,
     SimulationStrategy,
@@ -287,3 +292,173 @@ def test_nearest_picks_the_closest_successful_trajectory():
     assert nearest(stored, np.array([0.1, 0.0])) is b  # |(0.1, 0.6)| = 0.608 < |(0.9, 0)|; the failed one is skipped
     assert nearest(stored, np.array([0.9, -0.1])) is a
     assert nearest({"f": near_failed}, np.zeros(2)) is None and nearest({}, np.zeros(2)) is None
+
+
+# --- state, resuming and the sampling strategies' exact values (mutation-checked) -----------------
+BOX4 = Box.symmetric([1.0] * 4)
+
+
+def ctx4(**kw):
+    return StrategyContext(x0=np.zeros(4), state_box=BOX4, **kw)
+
+
+def test_candidate_and_pool_state_round_trip():
+    c = Candidate(np.array([0.1, 0.2]), np.array([0.0, 0.3]), "adjoint", "pulled")
+    d = c.to_dict()
+    assert d == {"x": [0.1, 0.2], "x_ref": [0.0, 0.3], "strategy": "adjoint", "correction": "pulled"}
+    back = Candidate.from_dict(d)
+    np.testing.assert_array_equal(back.x, c.x)
+    np.testing.assert_array_equal(back.x_ref, c.x_ref)
+    assert (back.strategy, back.correction) == ("adjoint", "pulled")
+    strategy = AdjointStrategy()
+    strategy.pool = [c, Candidate(np.array([1.0, 1.0]), np.array([1.0, 0.9]), "adjoint")]
+    state = strategy.state_dict()
+    assert list(state) == ["pool"] and len(state["pool"]) == 2
+    clone = AdjointStrategy()
+    clone.load_state_dict(state)
+    assert [x.to_dict() for x in clone.pool] == state["pool"]
+    clone.load_state_dict({})
+    assert clone.pool == []
+
+
+def test_round_robin_state_keeps_the_turn():
+    combo = RoundRobin([HaltonStrategy(), UniformBallStrategy(seed=2), FixedStarts(starts=[[0.5, 0, 0, 0]])])
+    assert combo.propose(ctx4()).strategy == "halton"
+    state = combo.state_dict()
+    assert state["turn"] == 1 and set(state["strategies"]) == {"halton", "uniform_ball", "fixed"}
+    clone = RoundRobin([HaltonStrategy(), UniformBallStrategy(seed=2), FixedStarts(starts=[[0.5, 0, 0, 0]])])
+    clone.load_state_dict(state)
+    assert [clone.propose(ctx4()).strategy for _ in range(3)] == ["uniform_ball", "fixed", "halton"]
+    fresh = RoundRobin([HaltonStrategy(), UniformBallStrategy(seed=2)])
+    fresh.load_state_dict({})
+    assert fresh.turn == 0
+    with pytest.raises(ConfigError, match="at least one strategy"):
+        RoundRobin([])
+
+
+def uniform_ball_by_hand(seed, draw, radius, n):
+    rng = np.random.default_rng([seed, draw])
+    direction = rng.standard_normal(n)
+    direction /= np.linalg.norm(direction)
+    return radius * rng.uniform() ** (1.0 / n) * direction
+
+
+def test_uniform_ball_values_and_resuming():
+    ball = UniformBallStrategy(radius=0.3, seed=5)
+    x0 = np.array([0.2, -0.1, 0.0, 0.0])
+    context = StrategyContext(x0=x0, state_box=BOX4)
+    got = [ball.propose(context) for _ in range(3)]
+    for k, c in enumerate(got):
+        np.testing.assert_allclose(c.x, x0 + uniform_ball_by_hand(5, k, 0.3, 4), rtol=1e-14)
+        assert c.strategy == "uniform_ball" and c.correction == "none"
+    assert ball.state_dict() == {"draws": 3}
+    resumed = UniformBallStrategy(radius=0.3, seed=5)
+    resumed.load_state_dict({"draws": 3})
+    np.testing.assert_array_equal(resumed.propose(context).x, ball.propose(context).x)
+    resumed.load_state_dict({})  # no state: from the first draw
+    np.testing.assert_array_equal(resumed.propose(context).x, got[0].x)
+    # near the box a draw is pulled towards x0 with the strategy's nu_max
+    edge = StrategyContext(x0=np.array([0.99, 0, 0, 0]), state_box=BOX4)
+    pulled = [c for c in (UniformBallStrategy(radius=0.3, seed=s).propose(edge) for s in range(8))
+              if c.correction == "pulled"]
+    assert pulled and all(bool(BOX4.contains(c.x)) for c in pulled)
+
+
+def test_latin_hypercube_values():
+    from scipy.stats import qmc
+
+    lhs = LatinHypercubeStrategy(samples=4, half_width=0.2, seed=3)
+    x0 = np.array([0.1, 0.0, -0.2, 0.0])
+    context = StrategyContext(x0=x0, state_box=BOX4)
+    got = np.stack([lhs.propose(context).x for _ in range(5)])
+    first = qmc.LatinHypercube(d=4, seed=np.random.default_rng([3, 0])).random(4)
+    second = qmc.LatinHypercube(d=4, seed=np.random.default_rng([3, 1])).random(4)
+    np.testing.assert_allclose(got[:4], x0 + 0.2 * (2 * first - 1), rtol=1e-14)
+    np.testing.assert_allclose(got[4], x0 + 0.2 * (2 * second[0] - 1), rtol=1e-14)
+    assert lhs.propose(context).strategy == "latin_hypercube"
+
+
+def test_fixed_starts_resume_and_errors():
+    fixed = FixedStarts(starts=[[0.1, 0, 0, 0], [0.2, 0, 0, 0], [0.3, 0, 0]])
+    fixed.load_state_dict({"draws": 1})
+    c = fixed.propose(ctx4())
+    np.testing.assert_allclose(c.x, [0.2, 0, 0, 0])
+    assert c.strategy == "fixed" and len(fixed) == 1
+    with pytest.raises(ShapeError, match=r"start 2 has shape \(3,\), expected \(4,\)"):
+        fixed.propose(ctx4())
+
+
+def test_goal_ball_values():
+    goal = np.array([0.98, 0.0])
+    ball = GoalBallStrategy(count=2, radius=0.05, nu_max=0.9)
+    context = StrategyContext(x0=np.zeros(2), state_box=Box.symmetric([1.0, 1.0]), x_goal=goal)
+    first = ball.propose(context)
+    # Halton point 1 in 2-D: (1/2, 1/3) -> (0, -1/3): direction (0, -1)
+    np.testing.assert_allclose(first.x, goal + 0.05 * np.array([0.0, -1.0]), atol=1e-15)
+    np.testing.assert_array_equal(first.x_ref, goal)
+    assert (first.strategy, first.correction) == ("goal_ball", "none") and len(ball) == 1
+    # Halton point 2: (1/4, 2/3) -> (-1/2, 1/3): inside the box
+    second = ball.propose(context)
+    h = np.array([-0.5, 1.0 / 3.0])
+    np.testing.assert_allclose(second.x, goal + 0.05 * h / np.linalg.norm(h), atol=1e-15)
+    assert ball.propose(context) is None and len(ball) == 0
+    # a goal 0.02 from the bound: a draw past it is pulled back towards the goal
+    edge = GoalBallStrategy(count=9, radius=0.05, nu_max=0.9)
+    on_bound = StrategyContext(x0=np.zeros(2), state_box=Box.symmetric([1.0, 1.0]), x_goal=np.array([0.98, 0.0]))
+    seen = [edge.propose(on_bound) for _ in range(9)]
+    assert any(c.correction == "pulled" for c in seen) and all(bool(on_bound.state_box.contains(c.x)) for c in seen)
+    with pytest.raises(ConfigError, match="x_goal"):
+        GoalBallStrategy().propose(StrategyContext(x0=np.zeros(2), state_box=Box.symmetric([1.0, 1.0])))
+
+
+def test_halton_state_restores_the_index():
+    context = StrategyContext(x0=np.zeros(2), state_box=Box.symmetric([1.0, 1.0]))
+    third = HaltonStrategy(start_index=3)
+    third.load_state_dict({})
+    h3 = np.array([2 * 0.75 - 1, 2 * (1 / 9) - 1])  # point 3: (3/4, 1/9)
+    np.testing.assert_allclose(third.propose(context).x, 0.3 * h3 / np.linalg.norm(h3), atol=1e-15)
+    at_zero = HaltonStrategy()
+    at_zero.load_state_dict({"index": 0})  # point 0 is the corner (-1, -1)
+    np.testing.assert_allclose(at_zero.propose(context).x, 0.3 * np.array([-1.0, -1.0]) / np.sqrt(2), atol=1e-15)
+
+
+class Unfitted(PerOutputVariance):
+    is_fitted = False
+
+
+class NoFlag:
+    """A posterior without an is_fitted flag counts as fitted."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def posterior(self, x):
+        assert x.dtype == torch.float64
+        return self.inner.posterior(x)
+
+
+def test_choice_without_a_fitted_approximator_takes_the_first():
+    states = np.array([[0.0, 0.0], [1.0, 0.0]])
+    variances = np.array([[0.1, 0.1], [1.0, 1.0]])
+    candidates = [Candidate(s, s, "test") for s in states]
+    assert pick_max_variance(candidates, Unfitted(states, variances)) == 0
+    assert pick_max_variance(candidates, None) == 0
+    assert pick_max_variance(candidates, NoFlag(PerOutputVariance(states, variances))) == 1
+    assert summed_variance(NoFlag(PerOutputVariance(states, variances)), states.astype(np.float32)).shape == (2,)
+
+
+def test_strategies_without_a_pool_observe_nothing():
+    t = np.linspace(0.0, 1.0, 3)
+    context = StrategyContext(np.zeros(2), Box.symmetric([1, 1]))
+    assert HaltonStrategy().observe(trajectory(t, np.zeros((3, 2))), context) == 0
+
+
+def test_peak_prominence_is_used():
+    # a prominence threshold above the signal's range admits no peak
+    t = np.linspace(0.0, 1.0, 15)
+    traj = trajectory(t, np.stack([t, np.ones_like(t)], 1))
+    context = StrategyContext(x0=np.zeros(2), state_box=Box.symmetric([5.0, 5.0]), flow=bumped_flow)
+    assert SensitivityStrategy(peak_prominence=1.01).observe(traj, context) == 0
+    lam = np.zeros((15, 2))
+    lam[7] = [1.0, 0.0]
+    assert AdjointStrategy(peak_prominence=1.01).observe(trajectory(t, np.zeros((15, 2)), costate=lam), context) == 0
