@@ -462,3 +462,48 @@ def test_peak_prominence_is_used():
     lam = np.zeros((15, 2))
     lam[7] = [1.0, 0.0]
     assert AdjointStrategy(peak_prominence=1.01).observe(trajectory(t, np.zeros((15, 2)), costate=lam), context) == 0
+
+
+def test_peak_rules_edge_cases():
+    from torchtraj.strategies import distinguished_peak, make_feasible, rising_start
+
+    assert distinguished_peak([0.0, 1.0, 0.0]) == 1  # three samples can hold an interior peak
+    # prominence exactly 0.1 x range (1.0 of 10): qualifies (the rule is "at least")
+    assert distinguished_peak([10.0, 0.0, 1.0, 0.0, 10.0]) == 2
+    assert rising_start([1.0, 2.0, 3.0, 0.0], 2) == 0  # the rise starts at the first sample, not before it
+    # feasibility: the pull is the excess over the step (here 0.5 / 2), a component on its bound needs none
+    fixed = make_feasible([2.5, 0.0], [0.5, 0.0], Box.symmetric([2.0, 2.0]))
+    assert fixed.how == "pulled" and fixed.nu == pytest.approx(0.25)
+    np.testing.assert_allclose(fixed.x, [2.0, 0.0])
+    on_bound = make_feasible([2.0, 2.5], [2.0, 1.5], Box.symmetric([2.0, 2.0]))
+    assert on_bound.how == "pulled" and on_bound.nu == pytest.approx(0.5)
+
+
+def test_sensitivity_vectors_with_two_controls():
+    def flow(x, u, dt):  # x' = x + dt (u_1 x_2, u_2 x_1): Jacobian [[1, dt u_1], [dt u_2, 1]]
+        return x + dt * torch.stack([u[:, 0] * x[:, 1], u[:, 1] * x[:, 0]], 1)
+
+    x = torch.tensor([[0.3, -0.2]], dtype=torch.float64)
+    u = torch.tensor([[2.0, -3.0]], dtype=torch.float64)
+    p = sensitivity_vectors(flow, x, u, 0.1, 1e-6)
+    torch.testing.assert_close(p, torch.tensor([[np.hypot(1, 0.3), np.hypot(0.2, 1)]], dtype=torch.float64),
+                               rtol=0, atol=1e-8)
+
+
+def test_simulation_strategy_with_a_rollout_that_stops_early_and_unfitted_models():
+    t_ref = np.linspace(0.0, T_F, 4001)
+    reference = trajectory(t_ref, closed_loop(A_REF, t_ref))
+    system = DoubleIntegrator()
+    full = make_rollout(system, LinearLaw(K_LEARNED), system.control_box, StrategySimulation())
+
+    def stops(x_start, t):  # as if the simulation left the box at t = 3
+        return full(x_start, t)[t <= 3.0]
+
+    context = StrategyContext(x0=X0, state_box=system.state_box, approximator=LinearLaw(K_LEARNED), rollout=stops)
+    strategy = SimulationStrategy(mu=0.1, grid_points=200)
+    assert strategy.observe(reference, context) == 1  # the deviation's peak lies before t = 3
+    unfitted = StrategyContext(X0, system.state_box, approximator=Unfitted([[0, 0]], [[1, 1]]), rollout=stops)
+    assert SimulationStrategy().observe(reference, unfitted) == 0
+    flagless = StrategyContext(X0, system.state_box, approximator=object(), rollout=stops)
+    assert SimulationStrategy().observe(reference, flagless) == 1
+    assert SimulationStrategy(peak_prominence=1.01).observe(reference, context) == 0
