@@ -183,3 +183,22 @@ def test_distance_filter_details():
         filter_from_config({"init_args": {}})
     with pytest.raises(ConfigError):
         filter_from_config({"class_path": "approximators.filters.NoSuchFilter"})
+
+
+@pytest.mark.parametrize("filter_cls", [QRFilter, PivotedCholeskyFilter])
+def test_kernel_filter_defaults_and_bounds(filter_cls):
+    from torchtraj.errors import ConfigError
+
+    # without a kernel: the RBF of lengthscale 1 on standardised inputs (by hand)
+    x = torch.linspace(0.0, 1.0, 12, dtype=torch.float64).reshape(-1, 1)
+    std = float(x.std(correction=0))
+
+    def by_hand(a, b, ls):
+        return torch.exp(-0.5 * torch.cdist(a / (std * ls), b / (std * ls)) ** 2)
+
+    default = filter_cls(tol=1e-6).select(None, x)
+    assert torch.equal(default.keep, filter_cls(tol=1e-6).select(None, x, kernel=lambda a, b: by_hand(a, b, 1.0)).keep)
+    assert default.n_total != filter_cls(tol=1e-6).select(None, x, kernel=lambda a, b: by_hand(a, b, 2.0)).n_total
+    for bad in ({"tol": 1.0}, {"tol": 0.0}, {"default_lengthscale": 0.0}):
+        with pytest.raises(ConfigError):
+            filter_cls(**bad)
