@@ -507,3 +507,21 @@ def test_simulation_strategy_with_a_rollout_that_stops_early_and_unfitted_models
     flagless = StrategyContext(X0, system.state_box, approximator=object(), rollout=stops)
     assert SimulationStrategy().observe(reference, flagless) == 1
     assert SimulationStrategy(peak_prominence=1.01).observe(reference, context) == 0
+
+
+def test_feasibility_pull_moves_every_component_towards_the_reference():
+    from torchtraj.strategies import make_feasible
+
+    box = Box.symmetric([2.0, 2.0])
+    fixed = make_feasible([2.5, 0.0], [0.5, 1.0], box)  # nu = 0.5 / 2: (2.0, 0.25)
+    np.testing.assert_allclose(fixed.x, [2.0, 0.25])
+    assert make_feasible([-2.0, 2.5], [-2.0, 1.5], box).how == "pulled"  # on the lower bound already
+    exact = make_feasible([2.5, 0.0], [1.5, 0.0], box, nu_max=0.5)  # needs exactly nu_max
+    assert exact.how == "pulled" and exact.nu == pytest.approx(0.5)
+
+
+def test_adjoint_components_use_the_prominence():
+    lam = np.zeros((15, 2))
+    lam[7] = [1.0, 0.0]
+    strategy = AdjointStrategy(signal="components", peak_prominence=1.01)
+    assert strategy.peak_indices(lam) == [] and AdjointStrategy(signal="components").peak_indices(lam) == [7]
