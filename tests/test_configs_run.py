@@ -20,7 +20,8 @@ from torchtraj.ocp.store import TrajectoryStore
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 QUIET = ["--trainer.progress", "false", "--trainer.logger", "none"]
-MANUTEC_FITS = ["manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml"]
+MANUTEC_FITS = ["manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml",
+                "manutec_r3_gp_incremental.yaml"]
 SCENARIOS = sorted(p.relative_to(CONFIGS / "scenarios").as_posix() for p in (CONFIGS / "scenarios").rglob("*.yaml"))
 
 COVERED = {
@@ -39,6 +40,9 @@ COVERED = {
     "testsets/previous_work.yaml": "test_manutec_testsets_run (slow)",
     "study/paper.yaml": "test_paper_study_and_report_run (slow)",
     "study/paper_report.yaml": "test_paper_study_and_report_run (slow)",
+    "study/learning_curves.yaml": "test_learning_curve_study_and_report_run (slow)",
+    "study/learning_curves_report.yaml": "test_learning_curve_study_and_report_run (slow)",
+    "handover/manutec_r3_paper.yaml": "test_manutec_fit_runs (slow; every Manutec fit config names it)",
 }
 
 
@@ -151,3 +155,35 @@ def test_paper_study_and_report_run(tmp_path):
     text = (tmp_path / "paper" / "report.md").read_text()
     for name in ("fig2_scenarios", "fig2_scenarios_adjoint_components", "fig3_previous_gp_lqr", "fig2_approximators"):
         assert f"## {name}" in text and (tmp_path / "paper" / f"{name}.png").is_file()
+
+
+@pytest.mark.slow
+def test_learning_curve_study_and_report_run(tmp_path):
+    """configs/study/learning_curves.yaml cut to two GP cells (a paper strategy mix and a random
+    baseline) at budgets [1, 2] on tiny test sets, then its report: both curve figures."""
+    dg, pw = tmp_path / "dg", tmp_path / "pw"
+    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(dg),
+          "--n_per_group", "1", "--progress", "false"])
+    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(pw),
+          "--n_total", "2", "--progress", "false"])
+    study = yaml.safe_load((CONFIGS / "study" / "learning_curves.yaml").read_text())
+    evaluations = {name: {**spec, "testset": str(dg if spec["testset"].endswith("distance_groups") else pw)}
+                   for name, spec in study["evaluations"].items()}
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text(yaml.safe_dump({
+        "out": str(tmp_path / "curves"), "evaluations": evaluations, "budgets": [1, 2],
+        "grid": [{"scenarios": ["full_dagger", "uniform_ball"], "approximators": ["gp"], "seeds": [0]}],
+        "base_configs": {k: str(ROOT / v) for k, v in study["base_configs"].items()},
+        "scenarios": {k: str(ROOT / v) for k, v in study["scenarios"].items()}}))
+    main(["study", "--config", str(CONFIGS / "study" / "learning_curves.yaml"), "--config", str(overlay)])
+    records = json.loads((tmp_path / "curves" / "cells.json").read_text())
+    assert len(records) == 2 and all("error" not in r for r in records)
+    for record in records:
+        for budget in (1, 2):
+            assert (tmp_path / "curves" / record["name"] / "distance_groups" / f"budget_{budget:03d}"
+                    / "summary.json").is_file()
+    main(["report", "--config", str(CONFIGS / "study" / "learning_curves_report.yaml"),
+          "--study", str(tmp_path / "curves")])
+    text = (tmp_path / "curves" / "report.md").read_text()
+    for name in ("learning_curves_success", "learning_curves_reached"):
+        assert f"## {name}" in text and (tmp_path / "curves" / f"{name}.pdf").is_file()
