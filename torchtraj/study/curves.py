@@ -62,36 +62,34 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
     import matplotlib
     from matplotlib.figure import Figure
 
+    from torchtraj.evaluation.plots import ONE_COLUMN, TWO_COLUMN, paper_style, save_figure
+
     if metric not in CURVE_METRICS:
         raise StoreError(f"unknown curve metric {metric!r}; known: {sorted(CURVE_METRICS)}")
     summary = curve_summary(table, metric)
     approximators = list(dict.fromkeys(summary["approximator"]))
     scenarios = list(dict.fromkeys(table.sort_values("scenario")["scenario"]))
     colours = {s: matplotlib.colormaps["tab10"](i % 10) for i, s in enumerate(scenarios)}
-    fig = Figure(figsize=(3.5 * len(approximators), 3.0))
-    axes = fig.subplots(1, len(approximators), squeeze=False, sharey=True)
-    for ax, approximator in zip(axes[0], approximators):
-        part = summary[summary["approximator"] == approximator]
-        for scenario in scenarios:
-            s = part[part["scenario"] == scenario]
-            if s.empty:
-                continue
-            seeds = int(s["seeds"].min())
-            ax.plot(s["budget"], s["median"], marker="o", ms=3, lw=1.4, color=colours[scenario],
-                    label=f"{scenario} ({seeds} seeds)")
-            ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
-        ax.set_title(approximator, fontsize=9)
-        ax.set_xlabel("trajectories in the training set", fontsize=8)
-        ax.set_ylim(0, 100)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=7)
-    axes[0, 0].set_ylabel(CURVE_METRICS[metric], fontsize=8)
-    axes[0, -1].legend(fontsize=6, loc="lower right")
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=150)
-    fig.savefig(path.with_suffix(".pdf"))
-    return path
+    width = ONE_COLUMN if len(approximators) == 1 else TWO_COLUMN
+    with paper_style():
+        fig = Figure(figsize=(width, 2.6), layout="constrained")
+        axes = fig.subplots(1, len(approximators), squeeze=False, sharey=True)
+        for ax, approximator in zip(axes[0], approximators):
+            part = summary[summary["approximator"] == approximator]
+            for scenario in scenarios:
+                s = part[part["scenario"] == scenario]
+                if s.empty:
+                    continue
+                seeds = int(s["seeds"].min())
+                ax.plot(s["budget"], s["median"], marker="o", ms=3, lw=1.2, color=colours[scenario],
+                        label=f"{scenario} ({seeds} seeds)")
+                ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
+            ax.set_title(approximator)
+            ax.set_xlabel("trajectories in the training set")
+            ax.set_ylim(0, 100)
+            ax.grid(alpha=0.3)
+        axes[0, 0].set_ylabel(CURVE_METRICS[metric])
+        axes[0, -1].legend(loc="lower right", frameon=False)
+        if title:
+            fig.suptitle(title)
+        return save_figure(fig, path)

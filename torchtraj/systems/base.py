@@ -42,6 +42,8 @@ class ControlSystem(ABC):
 
     state_names: tuple[str, ...]
     control_names: tuple[str, ...]
+    #: the unit of each state component, for figure axes (``None``: not declared)
+    state_units: tuple[str, ...] | None = None
     state_box: Box
     control_box: Box
     #: which states are positions and which their velocities (``None``: not declared)

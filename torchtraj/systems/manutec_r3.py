@@ -52,6 +52,7 @@ class ManutecR3(ControlSystem):
     """
 
     state_names = ("q1", "q2", "q3", "qd1", "qd2", "qd3")
+    state_units = ("rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
     control_names = ("u1", "u2", "u3")
     position_indices, velocity_indices = (0, 1, 2), (3, 4, 5)
     state_box = Box.symmetric(X_MAX)

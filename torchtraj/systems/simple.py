@@ -13,6 +13,7 @@ class DoubleIntegrator(ControlSystem):
     """``x = (p, v)``, ``u = (a,)``: ``pdot = v``, ``vdot = a``.  Linear; closed forms exist."""
 
     state_names = ("p", "v")
+    state_units = ("m", "m/s")
     control_names = ("a",)
     position_indices, velocity_indices = (0,), (1,)
 
@@ -43,6 +44,7 @@ class Pendulum(ControlSystem):
     """
 
     state_names = ("theta", "omega")
+    state_units = ("rad", "rad/s")
     control_names = ("torque",)
     position_indices, velocity_indices = (0,), (1,)
 
