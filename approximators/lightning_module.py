@@ -76,6 +76,18 @@ class KeepBest(L.Callback):
             module.load_state_dict(self.state)
 
 
+class EpochHistory(L.Callback):
+    """The losses of every epoch: ``rows`` of ``{"epoch", "train_loss", "val_loss"}`` (NaN where absent)."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict] = []
+
+    def on_train_epoch_end(self, trainer: L.Trainer, module: L.LightningModule) -> None:
+        metrics = trainer.callback_metrics
+        value = {k: float(metrics[k]) if k in metrics else float("nan") for k in ("train_loss", "val_loss")}
+        self.rows.append({"epoch": int(trainer.current_epoch), **value})
+
+
 @contextlib.contextmanager
 def quiet_lightning():
     """Silence Lightning's banner and its advice warnings for inner fits."""
@@ -111,7 +123,8 @@ def fit_regression(
     """Train ``module`` on ``data`` with a fresh ``lightning.Trainer``; early stopping on the validation split.
 
     ``accelerator="auto"`` follows the data's device.  Returns a dict with
-    ``epochs``, ``train_loss``, ``val_loss`` (best, or None) and ``best_epoch``;
+    ``epochs``, ``train_loss``, ``val_loss`` (best, or None), ``best_epoch`` and ``history`` (the
+    losses of every epoch, :class:`EpochHistory`);
     the module ends with its best weights.  Global RNG state is restored
     afterwards, so fits neither depend on nor disturb other random draws.
     ``num_threads`` intra-op CPU threads during the fit (0: keep torch's
@@ -122,7 +135,8 @@ def fit_regression(
     has_val = data.has_validation
     monitor = "val_loss" if has_val else "train_loss"
     keep = KeepBest(monitor)
-    callbacks: list[L.Callback] = [keep]
+    history = EpochHistory()
+    callbacks: list[L.Callback] = [keep, history]
     if has_val and patience > 0:
         callbacks.append(L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=patience, mode="min"))
     device = data.x.device
@@ -162,4 +176,5 @@ def fit_regression(
         "train_loss": float(metrics["train_loss"]) if "train_loss" in metrics else float("nan"),
         "val_loss": keep.best if has_val else None,
         "best_epoch": keep.best_epoch,
+        "history": history.rows,
     }

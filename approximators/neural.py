@@ -24,6 +24,9 @@ class NeuralApproximator(Approximator):
 
     needs_full_batch = False
 
+    #: the per-epoch losses of the last fit (``epoch``, ``train_loss``, ``val_loss`` rows)
+    fit_history: list[dict] = []  # noqa: RUF012 - replaced, never mutated
+
     def __init__(
         self,
         *,
@@ -96,6 +99,7 @@ class NeuralApproximator(Approximator):
         info = fit_regression(module, data, max_epochs=self.max_epochs, patience=self.patience, seed=self.seed,
                               progress=self.progress, accelerator=self.accelerator, dtype=self._dtype,
                               num_threads=self.num_threads)
+        self.fit_history = info["history"]  # per-epoch losses of this fit (the learning loop stores them)
         net = module.network.to(dtype=self._dtype, device=self._device).eval()
         for p in net.parameters():
             p.requires_grad_(False)

@@ -1,5 +1,5 @@
 # Tiny run on the double integrator (tests, quick checks).
-trainer:
+run:
   run_dir: runs/double_integrator_gp
 system:
   class_path: torchtraj.systems.DoubleIntegrator

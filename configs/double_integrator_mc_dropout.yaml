@@ -1,5 +1,5 @@
 # Tiny run on the double integrator with a small MC-dropout MLP (tests, quick checks).
-trainer:
+run:
   run_dir: runs/double_integrator_mc_dropout
 system:
   class_path: torchtraj.systems.DoubleIntegrator

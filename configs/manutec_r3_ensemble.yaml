@@ -1,6 +1,6 @@
 # As manutec_r3_gp.yaml with an deep ensemble of MLPs as the approximator (no data filter).
 seed_everything: 0
-trainer:
+run:
   run_dir: runs/manutec_r3_ensemble
 system:
   class_path: torchtraj.systems.ManutecR3

@@ -2,7 +2,7 @@
 # 30 trajectories.  Swap the approximator with manutec_r3_mc_dropout.yaml or
 # manutec_r3_ensemble.yaml; drop a strategy with an overlay from configs/scenarios/.
 seed_everything: 0
-trainer:
+run:
   run_dir: runs/manutec_r3_gp
 system:
   class_path: torchtraj.systems.ManutecR3

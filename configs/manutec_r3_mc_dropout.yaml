@@ -1,6 +1,6 @@
 # As manutec_r3_gp.yaml with an MC-dropout MLP as the approximator (no data filter).
 seed_everything: 0
-trainer:
+run:
   run_dir: runs/manutec_r3_mc_dropout
 system:
   class_path: torchtraj.systems.ManutecR3

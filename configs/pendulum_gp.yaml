@@ -1,5 +1,5 @@
 # Tiny run on the pendulum swing-up (tests, quick checks).
-trainer:
+run:
   run_dir: runs/pendulum_gp
 system:
   class_path: torchtraj.systems.Pendulum

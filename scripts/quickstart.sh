@@ -1,11 +1,29 @@
 #!/usr/bin/env bash
-# Install everything into .venv, then the main job on the small default configuration:
-# a 12-trajectory Manutec r3 test set, the learning loop (exact GP, all four strategies,
-# 8 trajectories) and its closed-loop evaluation (table, summary and figures under
-# runs/quickstart/evaluation).
+# The main job: install into .venv, then build a 60-start Manutec r3 test set (10 per distance
+# group), train configs/quickstart.yaml (exact GP, scenario noSens, 30 trajectories), evaluate it
+# in closed loop on the 60 starts and print a short summary.  Results: runs/quickstart/evaluation.
+# Set TORCHTRAJ_SKIP_INSTALL=1 to use an environment that is already installed (TORCHTRAJ_BIN:
+# the directory of its `torchtraj`, default .venv/bin).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup_env.sh
-.venv/bin/torchtraj testset --config configs/testsets/quickstart.yaml
-.venv/bin/torchtraj fit --config configs/quickstart.yaml "$@"
-.venv/bin/torchtraj evaluate --config configs/evaluate/quickstart.yaml
+if [ "${TORCHTRAJ_SKIP_INSTALL:-0}" != "1" ]; then
+    bash scripts/setup_env.sh
+fi
+BIN=${TORCHTRAJ_BIN:-.venv/bin}
+"$BIN/torchtraj" testset --config configs/testsets/quickstart.yaml
+"$BIN/torchtraj" fit --config configs/quickstart.yaml "$@"
+"$BIN/torchtraj" evaluate --config configs/evaluate/quickstart.yaml --progress false > /dev/null
+"$BIN/python" - <<'PY'
+import json
+from pathlib import Path
+
+out = Path("runs/quickstart/evaluation")
+overall = json.loads((out / "summary.json").read_text())["overall"]
+distance = overall.get("final_distance", {}).get("median")
+print()
+print(f"quick start: success from {overall['successes']} of {overall['n']} test starts "
+      f"({100 * overall['success_rate']:.0f} %), median final distance "
+      + (f"{distance:.2e}" if distance is not None else "n/a"))
+print(f"figures (PNG and PDF): {out}/fig2_evaluation.png, {out}/fig3_evaluation.png, ...")
+print(f"per-start table: {out}/per_trajectory.csv; summary: {out}/summary.json")
+PY

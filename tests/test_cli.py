@@ -69,7 +69,7 @@ def test_overlays_compose():
 
 def test_command_line_overrides():
     cli, init = instantiate("--config", str(BASE), "--budget", "7", "--model.init_args.kernel", "matern52",
-                            "--trainer.run_dir", "/tmp/elsewhere")
+                            "--run.run_dir", "/tmp/elsewhere")
     assert init["budget"] == 7 and cli.trainer.run_dir == Path("/tmp/elsewhere")
     assert isinstance(init["strategies"][-1], HaltonStrategy)
 
@@ -79,7 +79,7 @@ def test_command_line_overrides():
     ("budget: many\n", "budget"),
     ("model:\n  class_path: approximators.ExactGP\n  init_args:\n    kernal: rbf\n", "kernal"),
     ("strategies:\n  - class_path: torchtraj.strategies.NoSuchStrategy\n", "NoSuchStrategy"),
-    ("trainer:\n  run_dirr: x\n", "run_dirr"),
+    ("run:\n  run_dirr: x\n", "run_dirr"),
 ])
 def test_bad_config_fails_before_work_naming_the_key(tmp_path, capsys, text, name):
     bad = tmp_path / "bad.yaml"

@@ -73,8 +73,8 @@ def test_run_directory_holds_everything_and_the_policy_loads(tmp_path):
 
 
 def _fit_command(run_dir, budget):
-    return [sys.executable, "-m", "torchtraj.cli", "fit", "--config", str(CONFIG), "--trainer.run_dir",
-            str(run_dir), "--trainer.progress", "false", "--trainer.logger", "none", "--budget", str(budget)]
+    return [sys.executable, "-m", "torchtraj.cli", "fit", "--config", str(CONFIG), "--run.run_dir",
+            str(run_dir), "--run.progress", "false", "--run.logger", "none", "--budget", str(budget)]
 
 
 def _dataset(run_dir):

@@ -78,8 +78,8 @@ def test_own_system_through_testset_fit_evaluate_and_load_policy(tmp_path, own_s
 
     run = tmp_path / "run"
     _cli("fit", "--config", ROOT / "configs" / "double_integrator_gp.yaml", "--system", own_system,
-         "--system.init_args.damping", 0.3, "--trainer.run_dir", run, "--trainer.progress", "false",
-         "--trainer.logger", "none", "--budget", 2, "--model.init_args.max_iter", 30)
+         "--system.init_args.damping", 0.3, "--run.run_dir", run, "--run.progress", "false",
+         "--run.logger", "none", "--budget", 2, "--model.init_args.max_iter", 30)
     info = RunDirectory(run).read_info()
     assert info.system == {"class_path": own_system, "init_args": {"damping": 0.3, "u_max": 1.0}}
     assert info.solver["class_path"] == "torchtraj.learning.settings.HermiteSimpson"

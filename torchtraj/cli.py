@@ -3,15 +3,18 @@
     torchtraj fit --config configs/manutec_r3_gp.yaml          # the learning loop
     torchtraj fit --config configs/manutec_r3_gp.yaml --config configs/scenarios/noAdj.yaml
     torchtraj evaluate --config configs/evaluate/quickstart.yaml
+    torchtraj curve --policy runs/quickstart --testset data/cache/testsets/quickstart --budgets [5,10,20,30]
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
     torchtraj fit --config ... --print_config                   # the full resolved config
 
-Each subcommand is a method of :class:`Workbench` (LightningCLI's "trainer" slot);
-its arguments, and the ``trainer`` and ``model`` groups, form the config.  The methods only
-parse: the work is done by :mod:`torchtraj.experiment` (``fit``), the test-set generation,
-the evaluation, the study and the report.  The
+Each subcommand is a method of :class:`Workbench` (it fills LightningCLI's trainer slot, but it
+is not Lightning's ``Trainer``); its arguments form the config, and ``fit`` adds the ``run``
+group (run directory, progress bar, logger, log level) and the approximator (``model``).  Old
+configs with a ``trainer:`` section still load (a deprecation warning names the new ``run:``).
+The methods only parse: the work is done by :mod:`torchtraj.experiment` (``fit``), the test-set
+generation, the evaluation, the study and the report.  The
 approximator (``model``), system, transcription (``solver``), strategies, filter and
 executor are chosen with ``class_path``/``init_args``; unknown keys and wrong types
 fail before any work starts.
@@ -19,15 +22,20 @@ fail before any work starts.
 
 from __future__ import annotations
 
+import argparse
+import inspect
 import json
 import logging
+import warnings
 from pathlib import Path
 from typing import Literal
 
+import docstring_parser
 from lightning.pytorch.cli import LightningCLI
 
 from approximators import Approximator, DataFilter
 from torchtraj.io import atomic_write_bytes
+from torchtraj.learning.progress import ValidationSettings
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import StrategySimulation, Transcription
 from torchtraj.runtime import configure_threads
@@ -35,12 +43,33 @@ from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Strategy
 from torchtraj.systems import ControlSystem
 
+DESCRIPTION = """torchtraj: learn near-optimal state-feedback control policies from optimal trajectories.
+
+The learning loop solves optimal control problems (CasADi/IPOPT direct collocation) from start
+states chosen by strategies (adjoint, sensitivity, simulation, Halton), trains an uncertainty-aware
+approximator (exact GP, MC-dropout MLP, deep ensemble) on the trajectories and evaluates the
+learned policy in closed loop.  Every subcommand takes YAML configs (--config, repeatable; later
+ones override earlier ones) and dotted options; --print_config shows the resolved config.
+Start with `bash scripts/quickstart.sh` or `torchtraj fit --config configs/quickstart.yaml`."""
+
 
 class Workbench:
-    """What the subcommands run.  Its arguments are the ``trainer`` group of every config."""
+    """The run's settings (the ``run`` group of a fit config) and the subcommands that use them."""
 
     def __init__(self, run_dir: Path = Path("runs/default"), progress: bool = True,
-                 logger: Literal["csv", "tensorboard", "none"] = "csv", log_level: str = "INFO"):
+                 logger: Literal["csv", "tensorboard", "none"] | dict = "csv", log_level: str = "INFO"):
+        """The run's settings.
+
+        Args:
+            run_dir: the run directory (run.json, trajectories, approximators, checkpoint, log.csv,
+                lightning_logs/); an interrupted run started again continues there.
+            progress: show a progress bar of the successful trajectories.
+            logger: the run's Lightning logger: csv, tensorboard, none, or a mapping
+                {class_path: lightning.pytorch.loggers.MLFlowLogger, init_args: {...}} of any
+                Lightning logger (save_dir, name and version default to the run directory,
+                lightning_logs and 0: one log across resumes).
+            log_level: level of torchtraj's log messages (DEBUG, INFO, WARNING, ...).
+        """
         self.run_dir = Path(run_dir)
         self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
@@ -63,8 +92,15 @@ class Workbench:
         max_failures: int | None = None,
         simulation: StrategySimulation | None = None,
         handover: Handover | str | None = None,
+        validation: ValidationSettings | None = None,
     ) -> Path:
-        """Run the learning loop (paper Fig. 1) into ``trainer.run_dir``; resumes an interrupted run.
+        """Run the learning loop (the paper's Fig. 1) into run.run_dir, resuming an interrupted run.
+
+        Each attempt solves the optimal control problem from the next start state, adds the
+        trajectory's points to the approximator and lets the strategies propose the next start,
+        until budget successful trajectories.  The run directory keeps the resolved config
+        (config.yaml), run.json, the trajectories, the approximator after every attempt, log.csv
+        and the logger's files; evaluate the result with `torchtraj evaluate --policy RUN_DIR`.
 
         Args:
             model: the approximator (``class_path``: ``approximators.ExactGP``, ``MCDropoutMLP``, ...).
@@ -80,25 +116,32 @@ class Workbench:
             simulation: integrator settings of the simulation and sensitivity strategies.
             handover: the hand-over settings evaluations of this run use (a mapping or a YAML file,
                 e.g. ``configs/handover/manutec_r3_paper.yaml``; default: scaled to the system).
-
-        Arguments: those of :func:`torchtraj.experiment.fit` (``model`` is its ``approximator``).
+            validation: evaluate the current policy every ``every`` attempts on the first ``limit``
+                starts of ``testset`` and log the success rate (off by default).
         """
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
         from torchtraj import experiment
 
-        result = experiment.fit(system, model, strategies or [], self.run_dir, problem=problem, solver=solver,
+        with logging_redirect_tqdm():  # log lines above the progress bar, not glued onto it
+            result = experiment.fit(system, model, strategies or [], self.run_dir, problem=problem, solver=solver,
                                 data_filter=data_filter, budget=budget,
                                 points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
                                 max_failures=max_failures, simulation=simulation, handover=handover,
-                                progress=self.progress, logger=self.logger, seed=self.seed)
+                                validation=validation, progress=self.progress, logger=self.logger,
+                                seed=self.seed)
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
               f"({result.stopped_because}); run directory: {result.run_dir}")
         return result.run_dir
 
 
     def testset(self, model: None = None, datamodule: None = None, **kwargs) -> Path:
-        """Generate one of the paper's test sets into a trajectory store (resumable).
+        """Solve one of the paper's test sets of optimal trajectories into a trajectory store.
 
-        Arguments: those of :func:`torchtraj.ocp.testsets.generate_testset`.
+        distance_groups: n_per_group random starts at each distance 0.05, 0.1, ..., 0.3 from the
+        problem's start; previous_work: n_total starts drawn as in the previous work.  Solves run in
+        worker processes; rerunning skips the trajectories already stored.  The store is the
+        testset of `torchtraj evaluate`.
         """
         from torchtraj.ocp.testsets import generate_testset
 
@@ -108,10 +151,12 @@ class Workbench:
 
 
     def evaluate(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
-        """Simulate a policy (a run directory or an entry point) on a stored test set; write the
-        per-trajectory table, the summary and the paper's figures.
+        """Simulate a learned policy in closed loop from every start of a stored test set.
 
-        Arguments: those of :func:`torchtraj.evaluation.evaluate`.
+        The policy is a run directory (its system, problem and hand-over come from run.json; pick an
+        earlier approximator with --attempt N or --budget K) or an entry point package.module:name.
+        Writes per_trajectory.csv, summary.json and the paper's figures (PNG and PDF) to out_dir and
+        prints the overall success rate and distances.
         """
         from torchtraj.evaluation import evaluate
 
@@ -121,11 +166,41 @@ class Workbench:
         return summary
 
 
-    def study(self, model: None = None, datamodule: None = None, **kwargs) -> list:
-        """Run a scenario x approximator x seed grid of learning runs and their evaluations
-        through an executor (resumable).
+    def curve(self, model: None = None, datamodule: None = None, *, policy: Path, testset: Path,
+              budgets: list[int], out_dir: Path | None = None, handover: bool = False, limit: int | None = None,
+              metric: Literal["success", "reached"] = "success", rtol: float = 1e-8, atol: float = 1e-9) -> Path:
+        """Draw the learning curve of one run: success against the number of trajectories.
 
-        Arguments: those of :func:`torchtraj.study.run_study`.
+        For each budget k the approximator the run held after its k-th successful trajectory is
+        evaluated on the test set (nothing is retrained) into out_dir/budget_k; the curve is
+        written as learning_curve.png, .pdf and .csv in out_dir (default: RUN_DIR/learning_curve).
+        Evaluations already there are reused.
+
+        Args:
+            policy: the run directory.
+            testset: a trajectory-store directory (`torchtraj testset`).
+            budgets: numbers of successful trajectories, e.g. [5, 10, 20, 30].
+            out_dir: where the evaluations and the figure go.
+            handover: evaluate with the run's LQR-PI hand-over near the goal.
+            limit: evaluate only the first limit test starts.
+            metric: success (final distance below c_succ) or reached (inside the goal ball).
+            rtol: relative tolerance of the simulations' integrator.
+            atol: absolute tolerance of the simulations' integrator.
+        """
+        from torchtraj.evaluation.curve import learning_curve
+
+        table, path = learning_curve(policy, testset, budgets, out_dir, handover=handover, metric=metric,
+                                     limit=limit, rtol=rtol, atol=atol)
+        print(table[["budget", "n", "success", "reached", "median_final_distance"]].to_string(index=False))
+        print(f"learning curve written to {path}")
+        return path
+
+    def study(self, model: None = None, datamodule: None = None, **kwargs) -> list:
+        """Run a grid of learning runs (scenario x approximator x seed) and evaluate each.
+
+        Cells run through an executor (serial, process or ray) and resume where they stopped; with
+        budgets each run is also evaluated after its k-th trajectory (learning curves).  Summarise
+        the study with `torchtraj report`.
         """
         from torchtraj.study import run_study
 
@@ -135,9 +210,10 @@ class Workbench:
         return records
 
     def report(self, model: None = None, datamodule: None = None, **kwargs) -> Path:
-        """Tables (report.md) and the paper's figures from a study directory.
+        """Write a study's tables (report.md) and figures (Fig. 2, Fig. 3, learning curves).
 
-        Arguments: those of :func:`torchtraj.study.write_report`.
+        Reads the per-trajectory tables of every cell of a study directory made by `torchtraj
+        study`; writes report.md and the figures (PNG and PDF) into the study directory.
         """
         from torchtraj.study import write_report
 
@@ -146,8 +222,15 @@ class Workbench:
         return path
 
 
+def _description(method) -> str:
+    """A subcommand's description: its docstring without the argument list."""
+    doc = docstring_parser.parse(inspect.getdoc(method) or "")
+    return "\n\n".join(part for part in (doc.short_description, doc.long_description) if part)
+
+
 class TorchTrajCLI(LightningCLI):
-    """LightningCLI with torchtraj's subcommands and an approximator in the ``model`` slot.
+    """LightningCLI with torchtraj's subcommands; ``fit`` has the ``run`` group and an approximator
+    in the ``model`` slot, the other subcommands only their own arguments.
 
     ``instantiate_only=True`` parses and instantiates everything (so a config is checked)
     without running the subcommand.
@@ -155,29 +238,75 @@ class TorchTrajCLI(LightningCLI):
 
     def __init__(self, args=None, run: bool = True, instantiate_only: bool = False):
         self.instantiate_only = instantiate_only
+        self._building: str | None = None
+        kwargs = {"prog": "torchtraj", "description": DESCRIPTION,
+                  "formatter_class": argparse.RawDescriptionHelpFormatter}
+        for name in self.subcommands():
+            kwargs[name] = {"description": _description(getattr(Workbench, name)),
+                            "formatter_class": argparse.RawDescriptionHelpFormatter}
         super().__init__(trainer_class=Workbench, save_config_callback=None, seed_everything_default=0,
-                         auto_configure_optimizers=False, args=args, run=run)
+                         auto_configure_optimizers=False, args=args, run=run, parser_kwargs=kwargs)
 
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
-        return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "testset", "study", "report")}
+        return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
+                                                                   "report")}
+
+    def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
+        self._building = subcommand
+        try:
+            return super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
+        finally:
+            self._building = None
+
+    def add_default_arguments_to_parser(self, parser) -> None:
+        if self._building == "fit":  # the other subcommands take their seeds as their own arguments
+            super().add_default_arguments_to_parser(parser)
 
     def add_core_arguments_to_parser(self, parser) -> None:
-        parser.add_class_arguments(Workbench, "trainer", instantiate=False, sub_configs=True)
+        if self._building != "fit":
+            return
+        parser.add_class_arguments(Workbench, "run", instantiate=False, sub_configs=True)
         parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
+        # the name of the run group before 0.3; read, with a deprecation warning, never advertised
+        parser.add_argument("--trainer", type=dict | None, default=None, help=argparse.SUPPRESS)
+
+    def before_instantiate_classes(self) -> None:
+        if self.subcommand != "fit":
+            return
+        config = self.config["fit"]
+        old = config.get("trainer")
+        if old:
+            warnings.warn("the fit config's `trainer:` section is now called `run:` (trainer is Lightning's "
+                          "Trainer, which torchtraj's run settings are not); rename it", DeprecationWarning,
+                          stacklevel=2)
+            unknown = set(old) - set(inspect.signature(Workbench).parameters)
+            if unknown:
+                from torchtraj.errors import ConfigError
+
+                raise ConfigError(f"trainer (now run): unknown keys {sorted(unknown)}")
+            for key, value in old.items():
+                config["run"][key] = value
+        if "trainer" in config:
+            del config["trainer"]
 
     def instantiate_trainer(self, **kwargs):
-        bench = Workbench(**{**self._get(self.config_init, "trainer", default={}), **kwargs})
+        run = self._get(self.config_init, "run", default=None) if self.subcommand == "fit" else None
+        bench = Workbench(**{**dict(run or {}), **kwargs})
         seed = self._get(self.config, "seed_everything", default=None)
         bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
         return bench
+
+    def _set_seed(self) -> None:
+        if self.subcommand == "fit":
+            super()._set_seed()
 
     def _run_subcommand(self, subcommand: str) -> None:
         if not self.instantiate_only:
             super()._run_subcommand(subcommand)
 
     def before_fit(self) -> None:
-        run_dir = Path(self._get(self.config, "trainer")["run_dir"])
+        run_dir = Path(self._get(self.config, "run")["run_dir"])
         run_dir.mkdir(parents=True, exist_ok=True)
         # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run
         text = self._parser("fit").dump(self.config["fit"], skip_none=False)

@@ -26,6 +26,7 @@ from approximators import Approximator, DataFilter
 from torchtraj.errors import ConfigError
 from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.loop import LearningLoop, LoopResult
+from torchtraj.learning.progress import ValidationSettings
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
 from torchtraj.ocp.store import TrajectoryStore
@@ -64,8 +65,9 @@ def fit(
     max_failures: int | None = None,
     simulation: StrategySimulation | None = None,
     handover: Handover | dict | str | None = None,
+    validation: ValidationSettings | dict | None = None,
     progress: bool = True,
-    logger: str = "csv",
+    logger: str | dict | None = "csv",
     seed: int = 0,
     threads: int | None = 1,
 ) -> LoopResult:
@@ -85,7 +87,11 @@ def fit(
         max_failures: failed solves tolerated before stopping (default: ``budget``).
         simulation: integrator settings of the simulation and sensitivity strategies.
         handover: hand-over settings recorded for evaluation and ``load_policy`` (a dict or a YAML file).
-        progress, logger: a progress bar; ``"csv"``, ``"tensorboard"`` or ``"none"``.
+        validation: evaluate the current policy on a few test starts every ``every`` attempts (a
+            :class:`~torchtraj.learning.progress.ValidationSettings` or its dict; off by default).
+        progress: a progress bar.
+        logger: the run's Lightning logger: ``"csv"``, ``"tensorboard"``, ``"none"`` or a
+            ``{class_path, init_args}`` mapping of any Lightning logger (``MLFlowLogger``, ...).
         seed: the run's seed, used by strategies that draw random numbers (scrambled Halton, ...).
         threads: torch / BLAS threads of the run (default 1: the same data whatever the machine).
     """
@@ -101,7 +107,7 @@ def fit(
                         points_per_trajectory=points_per_trajectory, max_failures=max_failures,
                         simulation=simulation, progress=progress, logger=logger,
                         handover=None if handover is None else Handover.from_dict(handover),
-                        seed=seed, threads=threads, point_spacing=point_spacing)
+                        seed=seed, threads=threads, point_spacing=point_spacing, validation=validation)
     return loop.run()
 
 
@@ -153,12 +159,13 @@ def fit_settings(
     max_failures: int | None = None,
     simulation: StrategySimulation | None = None,
     handover: Handover | str | None = None,
+    validation: ValidationSettings | None = None,
 ) -> dict:
-    """The settings of a fit config besides ``model``, ``trainer`` and ``seed_everything`` (the schema
+    """The settings of a fit config besides ``model``, ``run`` and ``seed_everything`` (the schema
     :func:`load_fit_config` parses; the arguments of :func:`fit`)."""
     return dict(system=system, problem=problem, solver=solver, strategies=strategies, data_filter=data_filter,
                 budget=budget, points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
-                max_failures=max_failures, simulation=simulation, handover=handover)
+                max_failures=max_failures, simulation=simulation, handover=handover, validation=validation)
 
 
 @dataclass
@@ -168,7 +175,7 @@ class FitConfig:
     approximator: Approximator
     settings: dict
     seed: int | None
-    trainer: dict = field(default_factory=dict)
+    run: dict = field(default_factory=dict)
     text: str = ""
 
 
@@ -177,7 +184,7 @@ def _fit_parser():
 
     parser = ArgumentParser(exit_on_error=False)
     parser.add_argument("--seed_everything", type=int | bool | None, default=0)
-    parser.add_argument("--trainer", type=dict, default={})
+    parser.add_argument("--run", type=dict, default={})
     parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
     parser.add_function_arguments(fit_settings, as_group=False)
     return parser
@@ -224,6 +231,13 @@ def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = N
         data = config if isinstance(config, dict) else yaml.safe_load(Path(config).read_text())
         if not isinstance(data, dict):
             raise ConfigError(f"{config}: a fit config is a mapping")
+        if "trainer" in data:  # the run group's name before 0.3
+            import warnings
+
+            warnings.warn(f"{config if not isinstance(config, dict) else 'a fit config'}: the `trainer:` section is "
+                          "now called `run:`; rename it", DeprecationWarning, stacklevel=2)
+            data = {**data, "run": _merge(data.get("run") or {}, data["trainer"] or {})}
+            del data["trainer"]
         merged = _merge(merged, data)
     merged = _merge(merged, _dotted(dict(overrides or {})))
     if seed is not None:
@@ -248,7 +262,7 @@ def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = N
     settings = {k: init[k] for k in inspect.signature(fit_settings).parameters}
     return FitConfig(approximator=init.model, settings=settings,
                      seed=None if chosen is None or chosen is False else int(chosen),
-                     trainer=dict(cfg.trainer or {}), text=text)
+                     run=dict(cfg.run or {}), text=text)
 
 
 def fit_config(config: FitConfig, run_dir: str | Path, *, progress: bool = False, logger: str = "none") -> LoopResult:

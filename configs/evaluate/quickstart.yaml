@@ -1,4 +1,4 @@
-# Evaluate the quick-start policy on the quick-start test set (paper Sec. III-A metrics).
+# Evaluate the quick-start policy on the 60 quick-start starts (paper Sec. III-A metrics, no hand-over).
 policy: runs/quickstart
 testset: data/cache/testsets/quickstart
 out_dir: runs/quickstart/evaluation

@@ -42,8 +42,9 @@ _BOX = {"whis": 1.5, "showfliers": True, "patch_artist": True,
 
 #: the rcParams of a paper figure: 8 pt text, 7 pt ticks and legends, thin lines
 _PAPER_RC = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 7,
-             "ytick.labelsize": 7, "legend.fontsize": 7, "figure.titlesize": 8, "figure.labelsize": 8, "lines.linewidth": 1.0,
-             "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6, "pdf.fonttype": 42,
+             "ytick.labelsize": 7, "legend.fontsize": 7, "figure.titlesize": 8, "figure.labelsize": 8,
+             "lines.linewidth": 1.0, "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6,
+             "pdf.fonttype": 42,
              "savefig.bbox": "tight", "savefig.pad_inches": 0.02}
 
 #: labels of the per-trajectory columns: (title in words, axis label with unit)

@@ -17,6 +17,7 @@ import json
 import logging
 import random
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError
 from torchtraj.learning.context import make_flow, make_rollout
+from torchtraj.learning.loggers import make_logger
+from torchtraj.learning.progress import ValidationSettings
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.runinfo import RunInfo
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
@@ -75,6 +78,12 @@ class LearningLoop:
     :class:`~torchtraj.simulation.Handover` or its dict) is recorded for :func:`torchtraj.load_policy`
     and the evaluation; it does not change what the run learns.
 
+    ``logger``: a shorthand (``"csv"``, ``"tensorboard"``, ``"none"``), a ``{class_path, init_args}``
+    mapping of any Lightning logger or an instance (:func:`~torchtraj.learning.loggers.make_logger`);
+    it gets the run's settings as hyperparameters and every attempt's numbers.  ``validation``
+    (:class:`~torchtraj.learning.progress.ValidationSettings`, off by default) evaluates the current
+    policy on a few test starts every ``every`` attempts.
+
     :meth:`run` writes ``run.json`` (:class:`~torchtraj.learning.runinfo.RunInfo`) first, so a run
     started from Python loads like one started by the CLI or a study.
     """
@@ -84,8 +93,9 @@ class LearningLoop:
                  solver: Transcription | None = None, data_filter=None, budget: int = 30,
                  points_per_trajectory: int = 40, max_failures: int | None = None,
                  simulation: StrategySimulation | None = None, progress: bool = True,
-                 logger: str = "csv", fingerprint: dict | None = None, handover=None, seed: int = 0,
-                 threads: int | None = 1, point_spacing: str = "uniform"):
+                 logger="csv", fingerprint: dict | None = None, handover=None, seed: int = 0,
+                 threads: int | None = 1, point_spacing: str = "uniform",
+                 validation: ValidationSettings | dict | None = None):
         if budget < 1:
             raise ConfigError(f"budget must be at least 1, got {budget}")
         if points_per_trajectory < 2:
@@ -100,6 +110,7 @@ class LearningLoop:
         self.max_failures = int(budget if max_failures is None else max_failures)
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
+        self.validation = ValidationSettings.from_dict(validation)
         self.seed = int(seed)
         if point_spacing not in ("uniform", "control"):
             raise ConfigError(f"point_spacing must be 'uniform' or 'control', got {point_spacing!r}")
@@ -144,17 +155,15 @@ class LearningLoop:
         )
 
     def _make_logger(self):
-        if self.logger_name == "none":
-            return None
-        if self.logger_name == "tensorboard":
-            from lightning.pytorch.loggers import TensorBoardLogger
-
-            return TensorBoardLogger(save_dir=str(self.dir.root), name="lightning_logs")
-        if self.logger_name == "csv":
-            from lightning.pytorch.loggers import CSVLogger
-
-            return CSVLogger(save_dir=str(self.dir.root), name="lightning_logs")
-        raise ConfigError(f"logger must be 'csv', 'tensorboard' or 'none', got {self.logger_name!r}")
+        logger = make_logger(self.logger_name, self.dir.root)
+        if logger is not None:
+            hparams = {**self.run_info().to_dict(), "budget": self.budget, "max_failures": self.max_failures,
+                       "seed": self.seed, "point_spacing": self.point_spacing, "fingerprint": self.fingerprint,
+                       "validation": None if self.validation is None else self.validation.to_dict()}
+            with warnings.catch_warnings():  # a resumed run appends to its own log directory
+                warnings.filterwarnings("ignore", message=".*exists and is not empty.*")
+                logger.log_hyperparams(json.loads(json.dumps(hparams, default=str)))
+        return logger
 
     def _load_state(self) -> dict:
         state = self.dir.load_checkpoint()
@@ -203,6 +212,7 @@ class LearningLoop:
                     break
                 record = self._iteration(state, Candidate.from_dict(state["candidate"]), solver, store,
                                          trajectories, ctx)
+                self._validate(record, last=state["successes"] >= self.budget)
                 state["records"].append(record)
                 self._save(state)
                 if logger is not None:
@@ -218,6 +228,35 @@ class LearningLoop:
             if logger is not None:
                 logger.finalize("success")
         return LoopResult(self.dir.root, state["successes"], state["attempt"], state["records"], stopped)
+
+    def _validate(self, record: dict, last: bool) -> None:
+        """The current policy on the validation starts (if due), into ``record``."""
+        if self.validation is None or not getattr(self.approximator, "is_fitted", False):
+            return
+        if not self.validation.due(record["attempt"], last):
+            return
+        rng = _rng_state()
+        try:
+            with torch.random.fork_rng(devices=[]):
+                record.update(self.validation.evaluate(self.approximator, self.system, self.problem, self.handover))
+        finally:
+            _set_rng_state(rng)
+        log.info("attempt %d: validation success %.0f %% of %d starts, median final distance %.3g",
+                 record["attempt"], 100 * record["val_success"], record["val_n"], record["val_median_final_distance"])
+
+    def _write_fit_history(self, attempt: int) -> None:
+        """The approximator's per-epoch losses of its last fit (neural approximators) as
+        ``fit_history/attempt_<n>.csv`` of the run directory."""
+        history = getattr(self.approximator, "fit_history", None)
+        if not history:
+            return
+        import pandas as pd
+
+        from torchtraj.io import atomic_write_text
+
+        path = self.dir.root / "fit_history" / f"attempt_{attempt:04d}.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, pd.DataFrame(history).to_csv(index=False))
 
     def _iteration(self, state: dict, candidate: Candidate, solver, store, trajectories, ctx) -> dict:
         attempt = state["attempt"]
@@ -242,6 +281,7 @@ class LearningLoop:
             update = self.approximator.add_data(torch.as_tensor(x), torch.as_tensor(u), self.data_filter)
             record.update(offered=update.filter.n_offered, kept=update.filter.n_kept, filter=update.filter.summary(),
                           fit_loss=float(update.fit.loss))
+            self._write_fit_history(attempt)
             state["successes"] += 1
         else:
             state["failures"] += 1

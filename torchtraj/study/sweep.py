@@ -93,7 +93,7 @@ def run_cell(task: CellTask) -> dict:
     if all((out / "summary.json").exists() for _, _, out in targets) and previous.exists():
         return json.loads(previous.read_text())  # finished in an earlier session
     start = time.perf_counter()
-    overrides = {**task.fit_overrides, "trainer.run_dir": str(run_dir)}
+    overrides = {**task.fit_overrides, "run.run_dir": str(run_dir)}
     if task.budgets:  # a learning curve: one run up to the largest budget, evaluated at each
         overrides["budget"] = max(task.budgets)
     config = experiment.load_fit_config(task.configs, overrides, seed=task.cell.seed)
