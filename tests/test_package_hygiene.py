@@ -147,3 +147,19 @@ def test_the_import_graph_sees_function_local_imports():
 def test_the_packages_have_no_import_cycle():
     cycle = find_cycle(import_graph())
     assert cycle is None, " -> ".join(cycle)
+
+
+def test_every_dependency_is_imported():
+    """Each runtime dependency of pyproject.toml is imported somewhere in the packages."""
+    import re
+
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    deps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["dependencies"]
+    modules = {"pyyaml": "yaml", "pytorch-kinematics": "pytorch_kinematics", "docstring-parser": "docstring_parser"}
+    source = "\n".join(p.read_text() for pkg in ("torchtraj", "approximators") for p in (root / pkg).rglob("*.py"))
+    for dep in deps:
+        name = re.split(r"[\[<>=!~ ]", dep, maxsplit=1)[0].lower()
+        module = modules.get(name, name.replace("-", "_"))
+        assert re.search(rf"^\s*(import|from) {module}\b", source, re.M), f"{dep}: nothing imports {module}"

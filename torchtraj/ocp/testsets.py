@@ -1,4 +1,4 @@
-"""The paper's test sets (``specs/method.md``): seeded start states, solved into a store.
+"""The paper's test sets (``docs/method.md``): seeded start states, solved into a store.
 
 - ``distance_groups``: ``n_per_group`` starts at each Euclidean distance 0.05, 0.1, ..., 0.3
   from ``x_0`` (uniform random directions in the full state space; a start outside the

@@ -103,7 +103,7 @@ class Trajectory:
     def sample(self, n: int = 40, spacing: str = "uniform") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``n`` points, end points included: ``t (n,), x (n, n_x), u (n, n_u)``.
 
-        ``spacing="uniform"``: evenly spaced in time (``specs/method.md``).  ``"control"``: half the
+        ``spacing="uniform"``: evenly spaced in time (``docs/method.md``).  ``"control"``: half the
         density uniform in time, half proportional to how fast the control changes (``|du/dt|``
         summed over outputs, each scaled by its range along the trajectory), so that bang-bang
         switches and the ends of constrained arcs get more points.

@@ -1,4 +1,4 @@
-"""LQR design of the PI controller near the goal (paper eqs. 16-17, ``specs/method.md``).
+"""LQR design of the PI controller near the goal (paper eqs. 16-17, ``docs/method.md``).
 
 Linearise ``xdot = f(x, u)`` at ``(x_goal, u_goal)`` to ``A (n_x, n_x)``, ``B (n_x, n_u)``,
 augment with the integrals ``z (n_i,)`` of the position errors

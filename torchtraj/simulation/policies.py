@@ -229,7 +229,7 @@ class SwitchedPolicy(Policy):
     ``"left_pi_region"`` (``on_exit="fail"``, the paper) or switches back to the
     learned policy (``on_exit="switch_back"``).  Modes: 0 learned, 1 PI.
 
-    ``exit_distance="state"`` (the paper, ``specs/method.md``) measures the exit by the full
+    ``exit_distance="state"`` (the paper, ``docs/method.md``) measures the exit by the full
     state; ``"joints"`` by ``||q - q_goal||`` like the entry.  With the state norm, a fast
     approach (an optimal Manutec r3 movement passes ``||q - q_goal|| = 0.15`` at
     ``||x - x_goal|| ~ 2.4``) leaves the PI region at the very moment it enters it.

@@ -18,7 +18,7 @@ class AdjointStrategy(PoolStrategy):
     """For each qualifying peak ``t_m`` of the co-states on the trajectory's grid, add
     ``x_ref(t_m) +/- mu * lambda(t_m) / ||lambda(t_m)||``.
 
-    ``signal="norm"`` (``specs/method.md``) takes the peaks of ``||lambda(t)||``;
+    ``signal="norm"`` (``docs/method.md``) takes the peaks of ``||lambda(t)||``;
     ``signal="components"`` those of every ``|lambda_j(t)|`` (the paper's "local maxima of
     the co-states"), useful where the norm has no interior maximum, as on the Manutec r3.
     """

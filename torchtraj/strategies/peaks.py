@@ -1,4 +1,4 @@
-"""Peak rules shared by the strategies (``specs/method.md``, "distinguished peak")."""
+"""Peak rules shared by the strategies (``docs/method.md``, "distinguished peak")."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The Manutec r3 robot arm, DFVLR model 2, first three joints (``specs/manutec_r3.md``)."""
+"""The Manutec r3 robot arm, DFVLR model 2, first three joints (``docs/manutec_r3.md``)."""
 
 from __future__ import annotations
 
