@@ -1,7 +1,11 @@
-"""Every notebook in notebooks/ runs top to bottom in a kernel of this Python, without an error."""
+"""Every notebook in notebooks/ is stored executed (its figures visible without running it, as
+`bash scripts/notebooks.sh` writes it) and runs top to bottom in a kernel of this Python, without an
+error; the run executes a copy in tmp_path, so the suite leaves the tree as it found it."""
 
+import hashlib
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -35,18 +39,27 @@ def test_there_are_notebooks():
     assert "01_system_and_optimal_trajectory.ipynb" in names and "02_strategies.ipynb" in names
 
 
-def test_notebooks_are_stored_without_outputs():
+def test_notebooks_are_stored_with_outputs():
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
-        dirty = [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and (c.outputs or c.execution_count)]
-        assert not dirty, f"{path.name}: clear the outputs of cells {dirty} before committing"
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        unrun = [i for i, c in enumerate(code) if c.execution_count is None]
+        assert not unrun, f"{path.name}: cells {unrun} were not executed; run `bash scripts/notebooks.sh`"
+        counts = [c.execution_count for c in code]
+        assert counts == sorted(counts), f"{path.name}: cells executed out of order {counts}"
+        outputs = [o for c in code for o in c.outputs]
+        assert not [o for o in outputs if o.output_type == "error"], f"{path.name}: stored with an error"
+        assert sum("image/png" in o.get("data", {}) for o in outputs) > 0, f"{path.name}: no figure stored"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, kernel_env, tmp_path, monkeypatch):
     monkeypatch.setenv("JUPYTER_PATH", str(kernel_env))
     monkeypatch.setenv("TORCHTRAJ_NOTEBOOK_OUT", str(tmp_path / "out"))
-    nb = nbformat.read(path, as_version=4)
+    stored = hashlib.sha256(path.read_bytes()).hexdigest()
+    copy = tmp_path / path.name
+    shutil.copy(path, copy)
+    nb = nbformat.read(copy, as_version=4)
     # first, prove the kernel is this interpreter (its packages, this checkout)
     check = (f"import sys, os\nassert sys.executable == {sys.executable!r}, sys.executable\n"
              f"assert sys.prefix == {sys.prefix!r}, sys.prefix\n")
@@ -61,5 +74,7 @@ def test_notebook_runs(path, kernel_env, tmp_path, monkeypatch):
     assert not errors
     images = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     assert images > 0, f"{path.name} drew no figure"
+    nbformat.write(nb, copy)
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == stored  # the stored notebook is untouched
     if os.environ.get("TORCHTRAJ_KEEP_EXECUTED"):  # for looking at the figures: a folder to write into
         nbformat.write(nb, Path(os.environ["TORCHTRAJ_KEEP_EXECUTED"]) / path.name)
