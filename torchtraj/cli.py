@@ -74,8 +74,10 @@ class Workbench:
         self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
         self.logger = logger
-        logging.basicConfig(level=getattr(logging, log_level.upper(), logging.INFO),
-                            format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        # torchtraj's messages at log_level; other libraries' (fontTools, ...) from WARNING up
+        logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        for name in ("torchtraj", "approximators"):
+            logging.getLogger(name).setLevel(getattr(logging, log_level.upper(), logging.INFO))
 
     def fit(
         self,

@@ -163,7 +163,7 @@ def _grouped_boxes(ax, tables, groups, column, log=False):
         bp = ax.boxplot(data, positions=pos, widths=width * 0.9, **_BOX)
         _colour_boxes(bp, [colours[j]] * len(data))
     ax.set_xticks(range(len(groups)))
-    ax.set_xticklabels(groups, rotation=30)
+    ax.set_xticklabels(groups, rotation=45, ha="right", rotation_mode="anchor")
     ax.set_xlim(-0.5, len(groups) - 0.5)
     if log:
         _log_axis(ax, shown_all)
@@ -190,7 +190,7 @@ def plot_fig2(tables: dict[str, pd.DataFrame], path: Path | str, width: float = 
             pos = np.arange(len(groups)) + (j - (len(labels) - 1) / 2) * bar_width
             axes[0].bar(pos, counts, width=bar_width, color=colours[j], label=label)
         axes[0].set_xticks(range(len(groups)))
-        axes[0].set_xticklabels(groups, rotation=30)
+        axes[0].set_xticklabels(groups, rotation=45, ha="right", rotation_mode="anchor")
         axes[0].set_ylabel("successes [test starts]")
         largest = max(int((t["group"].astype(str) == g).sum()) for t in tables.values() for g in groups)
         axes[0].set_ylim(0, max(1, largest) * 1.05)  # the top is the largest group's size
