@@ -19,6 +19,7 @@ note on the panel, never dropped silently.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import matplotlib
@@ -67,7 +68,13 @@ def save_figure(fig: Figure, path: Path | str, dpi: int = 300) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
-    fig.savefig(path.with_suffix(".pdf"))
+    fonts = logging.getLogger("fontTools")  # its font subsetting for the PDF reports every step
+    level = fonts.level
+    fonts.setLevel(logging.ERROR)
+    try:
+        fig.savefig(path.with_suffix(".pdf"))
+    finally:
+        fonts.setLevel(level)
     return path
 
 
