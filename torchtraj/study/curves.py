@@ -61,6 +61,7 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
     scenario (median over seeds, the band spans min to max over seeds).  PNG and PDF."""
     import matplotlib
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     from torchtraj.evaluation.plots import ONE_COLUMN, TWO_COLUMN, paper_style, save_figure
 
@@ -82,10 +83,11 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
                     continue
                 seeds = int(s["seeds"].min())
                 ax.plot(s["budget"], s["median"], marker="o", ms=3, lw=1.2, color=colours[scenario],
-                        label=f"{scenario} ({seeds} seeds)")
+                        label=f"{scenario} ({seeds} seed{'s' if seeds != 1 else ''})")
                 ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
             ax.set_title(approximator)
             ax.set_xlabel("trajectories in the training set")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.set_ylim(0, 100)
             ax.grid(alpha=0.3)
         axes[0, 0].set_ylabel(CURVE_METRICS[metric])
