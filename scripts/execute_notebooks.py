@@ -36,6 +36,8 @@ def main(paths: list[str]) -> int:
         }))
         os.environ["JUPYTER_PATH"] = str(Path(tmp) / "jupyter")
         os.environ["TORCHTRAJ_NOTEBOOK_OUT"] = str(Path(tmp) / "out")
+        os.environ.setdefault("TORCHTRAJ_NOTEBOOK_BUDGET", "3")  # 04: a tiny learning run, seconds not minutes
+        os.environ.setdefault("TORCHTRAJ_NOTEBOOK_TESTSET", "3")
         for path in notebooks:
             start = time.perf_counter()
             nb = nbformat.read(path, as_version=4)

@@ -34,9 +34,7 @@ import docstring_parser
 from lightning.pytorch.cli import LightningCLI
 
 from approximators import Approximator, DataFilter
-from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.progress import ValidationSettings
-from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import StrategySimulation, Transcription
 from torchtraj.runtime import configure_threads
 from torchtraj.simulation.handover import Handover
@@ -131,7 +129,7 @@ class Workbench:
                                 points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
                                 max_failures=max_failures, simulation=simulation, handover=handover,
                                 validation=validation, progress=self.progress, logger=self.logger,
-                                seed=self.seed)
+                                seed=self.seed, config_text=getattr(self, "config_text", None))
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
               f"({result.stopped_because}); run directory: {result.run_dir}")
         return result.run_dir
@@ -308,11 +306,9 @@ class TorchTrajCLI(LightningCLI):
             super()._run_subcommand(subcommand)
 
     def before_fit(self) -> None:
-        run_dir = Path(self._get(self.config, "run")["run_dir"])
-        run_dir.mkdir(parents=True, exist_ok=True)
-        # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run
-        text = self._parser("fit").dump(self.config["fit"], skip_none=False)
-        atomic_write_bytes(RunDirectory(run_dir).config, text.encode())
+        # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run; the loop
+        # writes it into the run directory only after checking the settings and the directory
+        self.trainer.config_text = self._parser("fit").dump(self.config["fit"], skip_none=False)
 
 
 def main(args=None) -> None:

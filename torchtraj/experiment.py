@@ -24,10 +24,8 @@ import yaml
 
 from approximators import Approximator, DataFilter
 from torchtraj.errors import ConfigError
-from torchtraj.io import atomic_write_bytes
 from torchtraj.learning.loop import LearningLoop, LoopResult
 from torchtraj.learning.progress import ValidationSettings
-from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.parallel import ExecutorSpec
@@ -70,6 +68,7 @@ def fit(
     logger: str | dict | None = "csv",
     seed: int = 0,
     threads: int | None = 1,
+    config_text: str | None = None,
 ) -> LoopResult:
     """Run (or resume) the learning loop of the paper's Fig. 1 into ``run_dir``.
 
@@ -94,6 +93,8 @@ def fit(
             ``{class_path, init_args}`` mapping of any Lightning logger (``MLFlowLogger``, ...).
         seed: the run's seed, used by strategies that draw random numbers (scrambled Halton, ...).
         threads: torch / BLAS threads of the run (default 1: the same data whatever the machine).
+        config_text: the resolved configuration, written as ``config.yaml`` once the run directory
+            is checked and locked (a refused run changes nothing on disk).
     """
     if approximator is None:
         raise ConfigError("fit needs an approximator: set model.class_path (e.g. approximators.ExactGP)")
@@ -108,6 +109,8 @@ def fit(
                         simulation=simulation, progress=progress, logger=logger,
                         handover=None if handover is None else Handover.from_dict(handover),
                         seed=seed, threads=threads, point_spacing=point_spacing, validation=validation)
+    if config_text is not None:
+        loop.run_files = {"config.yaml": config_text.encode()}
     return loop.run()
 
 
@@ -267,9 +270,6 @@ def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = N
 
 def fit_config(config: FitConfig, run_dir: str | Path, *, progress: bool = False, logger: str = "none") -> LoopResult:
     """:func:`fit` of a loaded config into ``run_dir``; writes the resolved config as ``config.yaml``."""
-    run = RunDirectory(run_dir)
-    run.root.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(run.config, config.text.encode())
     settings = dict(config.settings)
-    return fit(settings.pop("system"), config.approximator, settings.pop("strategies"), run.root,
-               progress=progress, logger=logger, seed=config.seed or 0, **settings)
+    return fit(settings.pop("system"), config.approximator, settings.pop("strategies"), Path(run_dir),
+               progress=progress, logger=logger, seed=config.seed or 0, config_text=config.text, **settings)

@@ -115,7 +115,8 @@ def load_policy(run_dir: str | Path, attempt: int | None = None, *, budget: int 
     """
     run = RunDirectory(run_dir)
     info = run.read_info()
-    resolved_system = _resolve_system(info.build_system(), system)
+    trusted = () if system is None else (type(as_system(system)),)  # a system passed in is trusted
+    resolved_system = _resolve_system(info.build_system(trusted), system)
     resolved_problem = _resolve_problem(info.build_problem(), problem)
     settings = info.build_handover()
     if isinstance(handover, Handover):

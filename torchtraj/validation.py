@@ -101,9 +101,34 @@ def check_state_control(
     return x, u
 
 
-def import_subclass(class_path: str, base: type, error: type[Exception]) -> type:
-    """The class at dotted ``class_path``, which must subclass ``base``; raises ``error`` naming it."""
+#: environment variable: comma-separated dotted class paths the user trusts in stored files
+TRUST_ENV = "TORCHTRAJ_TRUSTED_CLASSES"
+
+
+def trusted_class_paths(builtin, trusted=()) -> frozenset[str]:
+    """Dotted class paths a stored ``class_path`` may name: ``builtin``, the ``trusted`` classes
+    (class objects or dotted paths) and those listed in ``$TORCHTRAJ_TRUSTED_CLASSES``."""
+    import os
+
+    def dotted(item) -> str:
+        return f"{item.__module__}.{item.__qualname__}" if isinstance(item, type) else str(item)
+
+    env = [p.strip() for p in os.environ.get(TRUST_ENV, "").split(",") if p.strip()]
+    return frozenset(builtin) | {dotted(t) for t in trusted or ()} | frozenset(env)
+
+
+def import_subclass(class_path: str, base: type, error: type[Exception], allowed=None, hint: str = "") -> type:
+    """The class at dotted ``class_path``, which must subclass ``base``; raises ``error`` naming it.
+
+    With ``allowed`` (a collection of dotted paths), any other ``class_path`` whose module is not
+    imported yet is refused *before* anything is imported (importing a module runs its code; a
+    module the process has already imported runs nothing new)."""
+    import sys
+
     module_name, _, name = str(class_path).rpartition(".")
+    if allowed is not None and class_path not in allowed and module_name not in sys.modules:
+        raise error(f"{base.__name__} class {class_path!r} is not allowed here (allowed: {sorted(allowed)}, or a "
+                    f"class of a module already imported){hint}")
     try:
         klass = getattr(importlib.import_module(module_name), name)
     except (ImportError, AttributeError, ValueError) as exc:

@@ -41,7 +41,7 @@ def learning_curve(run_dir: str | Path, testset: str | Path, budgets: list[int],
     Returns the table (one row per budget: ``budget, n, success, reached, median_final_distance``,
     rates in percent) and the figure's path; the table is also written as ``learning_curve.csv``.
     """
-    from torchtraj.evaluation.evaluate import evaluate
+    from torchtraj.evaluation.run import evaluate
     from torchtraj.study.curves import plot_learning_curves
 
     run = RunDirectory(run_dir)

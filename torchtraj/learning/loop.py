@@ -8,6 +8,12 @@ the combination for the next start.  A failed solve is logged and adds no data.
 After each iteration the loop state is saved atomically, so a killed run started
 again with the same settings continues from the last completed iteration; a
 trajectory already in the store is read back instead of solved again.
+
+Every setting is checked when the loop is built, and an existing run directory is
+checked (fingerprint, checksums) before anything is written to it, so a refused run
+changes nothing on disk.  One process at a time writes a run directory (a lock);
+a run that ends without a single successful trajectory raises :class:`NoSuccessError`
+after saving what it computed.
 """
 
 from __future__ import annotations
@@ -25,13 +31,14 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from torchtraj.errors import ConfigError
-from torchtraj.learning.context import make_flow, make_rollout
+from torchtraj.errors import ConfigError, NoSuccessError, OutOfBoundsError, ShapeError, StoreError
+from torchtraj.io import atomic_write_bytes
+from torchtraj.learning.context import StrategySimulation, make_flow, make_rollout
 from torchtraj.learning.loggers import make_logger
 from torchtraj.learning.progress import ValidationSettings
 from torchtraj.learning.rundir import RunDirectory
 from torchtraj.learning.runinfo import RunInfo
-from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Transcription, nearest
+from torchtraj.learning.settings import HermiteSimpson, Transcription
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
@@ -54,13 +61,33 @@ class LoopResult:
 
 
 def _rng_state() -> dict:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    """The global RNG states as tensors and plain data (a checkpoint holds nothing else)."""
+    name, key, pos, has_gauss, cached = np.random.get_state()
+    version, internal, gauss_next = random.getstate()
+    return {"torch": torch.get_rng_state(),
+            "numpy": {"name": str(name), "key": torch.from_numpy(np.asarray(key, dtype=np.int64)), "pos": int(pos),
+                      "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
+            "python": {"version": int(version), "state": torch.tensor(internal, dtype=torch.int64),
+                       "gauss_next": None if gauss_next is None else float(gauss_next)}}
 
 
 def _set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
+    npy, py = state["numpy"], state["python"]
+    np.random.set_state((npy["name"], npy["key"].numpy().astype(np.uint32), npy["pos"], npy["has_gauss"],
+                         npy["cached_gaussian"]))
+    random.setstate((py["version"], tuple(int(v) for v in py["state"].tolist()), py["gauss_next"]))
+
+
+def nearest(trajectories: dict, x_start: np.ndarray):
+    """The stored successful trajectory whose start is nearest to ``x_start (n_x,)`` (or None)."""
+    best, best_d = None, np.inf
+    for traj in trajectories.values():
+        if traj.success:
+            d = float(np.linalg.norm(traj.x_start - x_start))
+            if d < best_d:
+                best, best_d = traj, d
+    return best
 
 
 class LearningLoop:
@@ -84,7 +111,8 @@ class LearningLoop:
     (:class:`~torchtraj.learning.progress.ValidationSettings`, off by default) evaluates the current
     policy on a few test starts every ``every`` attempts.
 
-    :meth:`run` writes ``run.json`` (:class:`~torchtraj.learning.runinfo.RunInfo`) first, so a run
+    :meth:`run` writes ``run.json`` (:class:`~torchtraj.learning.runinfo.RunInfo`, with its checksum) once the
+    directory is checked and locked, before the first iteration, so a run
     started from Python loads like one started by the CLI or a study.
     """
 
@@ -96,10 +124,10 @@ class LearningLoop:
                  logger="csv", fingerprint: dict | None = None, handover=None, seed: int = 0,
                  threads: int | None = 1, point_spacing: str = "uniform",
                  validation: ValidationSettings | dict | None = None):
-        if budget < 1:
-            raise ConfigError(f"budget must be at least 1, got {budget}")
-        if points_per_trajectory < 2:
-            raise ConfigError(f"points_per_trajectory must be at least 2, got {points_per_trajectory}")
+        _check_count("budget", budget, 1)
+        _check_count("points_per_trajectory", points_per_trajectory, 2)
+        if max_failures is not None:
+            _check_count("max_failures", max_failures, 0)
         self.system = system
         self.problem = system.point_to_point() if problem is None else problem
         self.approximator = approximator
@@ -120,7 +148,10 @@ class LearningLoop:
         self.threads = None if threads is None else int(threads)
         self.dir = RunDirectory(run_dir)
         self.handover = None if handover is None else Handover.from_dict(handover)
+        _check_problem(self.system, self.problem)
+        _check_simulation(self.simulation)
         self.fingerprint = self._fingerprint(fingerprint)
+        self.run_files: dict[str, bytes] = {}  # further files (e.g. config.yaml) written at the same point
 
     def run_info(self) -> RunInfo:
         """The record of this run (what ``run.json`` holds)."""
@@ -165,20 +196,42 @@ class LearningLoop:
                 logger.log_hyperparams(json.loads(json.dumps(hparams, default=str)))
         return logger
 
-    def _load_state(self) -> dict:
+    def _check_existing(self) -> dict | None:
+        """Read-only checks of the run directory; returns the verified checkpoint (None if new)."""
         state = self.dir.load_checkpoint()
+        stored = state["fingerprint"] if state is not None else None
+        manifest = self.dir.trajectories / "manifest.json"
+        if state is None and manifest.is_file():  # at most killed in its first iteration
+            try:
+                data = json.loads(manifest.read_text())
+                stored, keys = data["provenance"].get("fingerprint"), sorted(data["entries"])
+            except (OSError, ValueError, AttributeError, KeyError, TypeError) as exc:
+                raise StoreError(f"{manifest}: unreadable or corrupted manifest ({exc}); restore it from a "
+                                 "backup or start a new run directory") from exc
+            later = [k for k in keys if k != "attempt_0000"] + [p.name for p in self.dir.approximator_files()
+                                                                 if p.name != "attempt_0000.pt"]
+            if later:
+                raise StoreError(f"{self.dir.checkpoint} is missing but the run has gone past its first iteration "
+                                 f"({', '.join(later[:3])}, ...): restore checkpoint.pt from a backup or start a "
+                                 "new run directory")
+        if stored is not None and stored != self.fingerprint:
+            raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
+                              f"{stored} != {self.fingerprint}); use another run_dir")
+        return state
+
+    def _load_state(self) -> dict:
+        state = self._check_existing()
         if state is None:
             first = Candidate(self.problem.x_start.copy(), self.problem.x_start.copy(), "initial")
             return {"attempt": 0, "successes": 0, "failures": 0, "candidate": first.to_dict(), "records": [],
-                    "fingerprint": self.fingerprint}
-        if state["fingerprint"] != self.fingerprint:
-            raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
-                              f"{state['fingerprint']} != {self.fingerprint}); use another run_dir")
+                    "fingerprint": self.fingerprint, "files": {}}
+        rebuild = self.dir.verify_approximators(state.get("files", {}), state["attempt"])
         self.strategy.load_state_dict(state["strategy"])
         if state.get("approximator_state") is not None:
             self.approximator.load_state_dict(state["approximator_state"])
-        elif state.get("approximator") is not None:  # checkpoints of version 0.1.0 referenced a file
-            self.approximator.load_state_dict(torch.load(self.dir.root / state["approximator"], weights_only=False))
+        for rel in rebuild:  # approximator.pt: the checkpoint holds exactly what it must contain
+            log.info("%s was written by an interrupted iteration (or damaged); rewriting it from checkpoint.pt", rel)
+            state["files"][rel] = self.dir.save_approximator(self.approximator, self.dir.root / rel)
         _set_rng_state(state["rng"])
         log.info("resuming %s at attempt %d (%d successful trajectories)", self.dir.root, state["attempt"],
                  state["successes"])
@@ -186,16 +239,29 @@ class LearningLoop:
 
     # --- the loop ----------------------------------------------------------------------
     def run(self) -> LoopResult:
-        """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`."""
-        with pinned_threads(self.threads):
-            return self._run()
+        """Run (or resume) until ``budget`` successful trajectories; returns a :class:`LoopResult`.
 
-    def _run(self) -> LoopResult:
-        self.dir.root.mkdir(parents=True, exist_ok=True)
-        state = self._load_state()
-        self.dir.write_info(self.run_info())
-        store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
-        trajectories = {key: store.read(key) for key in store.keys()}
+        Raises :class:`ConfigError` if the directory holds a run with other settings,
+        :class:`StoreError` if a stored file fails its checksum, :class:`LockedError` if
+        another process writes the directory (all before anything is written) and
+        :class:`NoSuccessError` if the run ends without a successful trajectory."""
+        self._check_existing()  # refuse before the lock file (or anything else) is written
+        with self.dir.lock, pinned_threads(self.threads):
+            self.dir.remove_stray_tmp()
+            state = self._load_state()
+            store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
+            trajectories = {key: store.read(key) for key in store.keys()}  # verifies every checksum
+            self.dir.write_info(self.run_info())  # with its checksum, once the directory is checked
+            for name, data in self.run_files.items():
+                atomic_write_bytes(self.dir.root / name, data)
+            result = self._iterate(state, store, trajectories)
+        if result.successes == 0:
+            raise NoSuccessError(f"{self.dir.root}: no successful trajectory in {result.attempts} attempt(s) "
+                                 f"({result.stopped_because}); see {self.dir.log} for the solver status of each",
+                                 result)
+        return result
+
+    def _iterate(self, state: dict, store: TrajectoryStore, trajectories: dict) -> LoopResult:
         solver = self.solver_settings.build(self.system, self.problem)
         ctx = self._context()
         logger = self._make_logger()
@@ -227,6 +293,7 @@ class LearningLoop:
             bar.close()
             if logger is not None:
                 logger.finalize("success")
+        self.dir.write_log(state["records"])  # also repairs a log a kill left one record behind
         return LoopResult(self.dir.root, state["successes"], state["attempt"], state["records"], stopped)
 
     def _validate(self, record: dict, last: bool) -> None:
@@ -305,11 +372,44 @@ class LearningLoop:
         attempt = state["attempt"] - 1
         if getattr(self.approximator, "is_fitted", False):
             approx_state = self.approximator.state_dict()
-            self.approximator.save(self.dir.approximator_at(attempt))
-            self.approximator.save(self.dir.latest_approximator)
+            for path in (self.dir.approximator_at(attempt), self.dir.latest_approximator):
+                state["files"][self.dir.relative(path)] = self.dir.save_approximator(self.approximator, path)
             state["approximator_state"] = approx_state  # the checkpoint alone suffices to resume
         state["strategy"] = self.strategy.state_dict()
         state["rng"] = _rng_state()
         state["records"][-1]["bookkeeping_time"] = time.perf_counter() - t0
-        self.dir.save_torch(state, self.dir.checkpoint)
+        self.dir.save_checkpoint(state)  # the commit point of the iteration
         self.dir.write_log(state["records"])
+
+
+def _check_count(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"{name} must be an integer of at least {minimum}, got {value!r}")
+
+
+def _check_problem(system: ControlSystem, problem: PointToPointProblem) -> None:
+    """Dimensions against the system (boxes first), then a finite start inside the state box."""
+    for name, box, n in (("state_box", problem.state_box, system.n_x), ("control_box", problem.control_box,
+                                                                       system.n_u)):
+        if box.dim != n:
+            raise ShapeError(f"problem.{name} has {box.dim} dimension(s) but {system_name(system)} has "
+                             f"{'n_x' if name == 'state_box' else 'n_u'}={n}")
+    if not np.all(np.isfinite(problem.x_start)):
+        raise ConfigError(f"problem.x_start must be finite, got {problem.x_start.tolist()}")
+    if not problem.state_box.contains(problem.x_start):
+        outside = np.flatnonzero((problem.x_start < problem.state_box.lower)
+                                 | (problem.x_start > problem.state_box.upper)).tolist()
+        raise OutOfBoundsError(f"problem.x_start {problem.x_start.tolist()} lies outside the state box in "
+                               f"component(s) {outside}")
+    fixed = problem.goal_fixed
+    goal, lo, hi = problem.x_goal[fixed], problem.state_box.lower[fixed], problem.state_box.upper[fixed]
+    if not np.all(np.isfinite(goal)) or np.any(goal < lo) or np.any(goal > hi):
+        raise OutOfBoundsError(f"problem.x_goal {problem.x_goal.tolist()} must be finite and inside the state box "
+                               "(NaN marks a free component)")
+
+
+def _check_simulation(sim: StrategySimulation) -> None:
+    for name in ("rollout_rtol", "rollout_atol", "flow_rtol", "flow_atol"):
+        value = getattr(sim, name)
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            raise ConfigError(f"simulation.{name} must be a positive finite number, got {value!r}")

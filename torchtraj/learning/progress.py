@@ -70,7 +70,7 @@ class ValidationSettings:
 
     def cases(self):
         if self._cases is None:
-            from torchtraj.evaluation.evaluate import load_testset
+            from torchtraj.evaluation.testset import load_testset
 
             if not Path(self.testset).is_dir():
                 raise ConfigError(f"validation.testset {self.testset!r} is not a directory; build it with "

@@ -15,6 +15,7 @@ Runs of version 0.1.0 wrote ``{"system": "manutec_r3", "system_config": {...}, "
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict, dataclass, field
 
 from torchtraj.errors import StoreError
@@ -83,7 +84,22 @@ class RunInfo:
         known = set(cls.__dataclass_fields__)
         return cls(**{k: v for k, v in data.items() if k in known})
 
-    def build_system(self) -> ControlSystem:
+    def build_system(self, trusted=()) -> ControlSystem:
+        """The recorded system.  Its class path is checked *before* anything is imported: it must be
+        a built-in system, a class in ``trusted`` (classes or dotted paths), listed in
+        ``$TORCHTRAJ_TRUSTED_CLASSES`` or of a module the process has imported already (run.json is
+        data; importing a module runs its code)."""
+        from torchtraj.systems import SYSTEMS, system_path
+        from torchtraj.validation import TRUST_ENV, trusted_class_paths
+
+        builtin = {*SYSTEMS, *(system_path(c) for c in SYSTEMS.values()),
+                   *(f"{c.__module__}.{c.__qualname__}" for c in SYSTEMS.values())}
+        ref = self.system.get("class_path") if isinstance(self.system, dict) else self.system
+        module = str(ref).rpartition(".")[0]
+        if ref not in trusted_class_paths(builtin, trusted) and module not in sys.modules:
+            raise StoreError(f"run.json: system class {ref!r} is not a built-in system; if you trust this run "
+                             f"directory, pass its system, import its module first or list the class in "
+                             f"${TRUST_ENV}")
         return as_system(self.system)
 
     def build_problem(self) -> PointToPointProblem:
