@@ -3,7 +3,7 @@
 # the marginal likelihood per point degrades.  A lever of the learning-curve study (speed against
 # success, RESULTS.md).
 seed_everything: 0
-trainer:
+run:
   run_dir: runs/manutec_r3_gp_incremental
 system:
   class_path: torchtraj.systems.ManutecR3

@@ -66,7 +66,7 @@ def test_a_second_fit_command_exits_non_zero_naming_the_holder(held):
     root, proc = held
     config = ROOT / "configs" / "double_integrator_gp.yaml"
     cmd = [sys.executable, "-m", "torchtraj.cli", "fit", "--config", str(config),
-           "--trainer.run_dir", str(root), "--trainer.progress", "false", "--trainer.logger", "none"]
+           "--run.run_dir", str(root), "--run.progress", "false", "--run.logger", "none"]
     out = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=600)
     assert out.returncode != 0
     assert "LockedError" in out.stderr and f"in use by pid {proc.pid}" in out.stderr

@@ -21,12 +21,12 @@ from torchtraj.systems import DoubleIntegrator, ManutecR3
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
-FAST = ["--trainer.progress", "false", "--trainer.logger", "none", "--solver.init_args.intervals", "10",
+FAST = ["--run.progress", "false", "--run.logger", "none", "--solver.init_args.intervals", "10",
         "--strategies", '[{"class_path": "torchtraj.strategies.HaltonStrategy"}]']
 
 
 def fit(run_dir, *extra, config="double_integrator_gp.yaml"):
-    main(["fit", "--config", str(CONFIGS / config), "--trainer.run_dir", str(run_dir), *FAST, "--budget", "1",
+    main(["fit", "--config", str(CONFIGS / config), "--run.run_dir", str(run_dir), *FAST, "--budget", "1",
           *extra])
 
 
@@ -107,7 +107,7 @@ def test_a_run_without_a_successful_trajectory_raises_after_saving_it(tmp_path):
 
 def test_the_cli_exits_non_zero_without_a_successful_trajectory(tmp_path):
     cmd = [sys.executable, "-m", "torchtraj.cli", "fit", "--config", str(CONFIGS / "double_integrator_gp.yaml"),
-           "--trainer.run_dir", str(tmp_path / "run"), *FAST, "--budget", "1", "--max_failures", "0",
+           "--run.run_dir", str(tmp_path / "run"), *FAST, "--budget", "1", "--max_failures", "0",
            "--problem", '{"x_start": [4.9, 3.0]}']
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
