@@ -16,7 +16,7 @@ from torchtraj.ocp.store import TrajectoryStore
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
-QUIET = ["--trainer.progress", "false", "--trainer.logger", "none"]
+QUIET = ["--run.progress", "false", "--run.logger", "none"]
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_testset_subcommand_writes_one_reference_per_group(testset):
 
 def test_fit_and_evaluate_subcommands(testset, tmp_path, capsys):
     run = tmp_path / "run"
-    main(["fit", "--config", str(CONFIGS / "double_integrator_gp.yaml"), "--trainer.run_dir", str(run),
+    main(["fit", "--config", str(CONFIGS / "double_integrator_gp.yaml"), "--run.run_dir", str(run),
           "--budget", "2", *QUIET])
     assert "2 successful trajectories in 2 attempts (budget reached)" in capsys.readouterr().out
     log = pd.read_csv(run / "log.csv")

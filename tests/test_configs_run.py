@@ -19,7 +19,7 @@ from torchtraj.ocp.store import TrajectoryStore
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
-QUIET = ["--trainer.progress", "false", "--trainer.logger", "none"]
+QUIET = ["--run.progress", "false", "--run.logger", "none"]
 MANUTEC_FITS = ["manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml",
                 "manutec_r3_gp_incremental.yaml"]
 SCENARIOS = sorted(p.relative_to(CONFIGS / "scenarios").as_posix() for p in (CONFIGS / "scenarios").rglob("*.yaml"))
@@ -55,7 +55,7 @@ def fit(run_dir, *configs, budget=2):
     args = ["fit"]
     for config in configs:
         args += ["--config", str(config)]
-    main([*args, "--trainer.run_dir", str(run_dir), "--budget", str(budget), *QUIET])
+    main([*args, "--run.run_dir", str(run_dir), "--budget", str(budget), *QUIET])
     return pd.read_csv(Path(run_dir) / "log.csv")
 
 

@@ -107,16 +107,17 @@ def test_evaluate_writes_table_summary_and_figures(tmp_path, monkeypatch, saved_
     # Fig. 2: successes per group (2 of 2 in g1, 0 of 1 in g2), one box per group in each metric panel
     bars, *panels = saved_figures["fig2_evaluation.png"].axes[:4]
     assert bar_heights(bars) == [2, 0] and tick_labels(bars) == ["g1", "g2"]
-    assert bars.get_ylabel() == "successes" and bars.get_ylim() == pytest.approx((0, 2 * 1.05))
-    assert [ax.get_title() for ax in panels] == ["final distance (13)", "end-time ratio (14)", "NMSE (15)"]
+    assert bars.get_ylabel() == "successes [test starts]" and bars.get_ylim() == pytest.approx((0, 2 * 1.05))
+    assert [ax.get_title() for ax in panels] == ["final distance to the goal", "end-time ratio",
+                                                 "tracking error (NMSE)"]
     assert [box_count(ax) for ax in panels] == [2, 2, 2] and all(tick_labels(ax) == ["g1", "g2"] for ax in panels)
     # Fig. 3: one box per policy, labelled by the output folder
     fig3 = saved_figures["fig3_evaluation.png"].axes
     assert [box_count(ax) for ax in fig3] == [1, 1, 1] and all(tick_labels(ax) == ["eval"] for ax in fig3)
-    assert fig3[2].get_title() == "end time in simulation [s]"
+    assert fig3[2].get_title() == "time of closest approach" and fig3[2].get_ylabel() == r"$t'_{sim}$ [s]"
     # the rollouts: per state a solid closed loop (up to its event) and a dashed reference (up to t_f,ref)
     joint = saved_figures["trajectories_joint_space.png"].axes
-    assert [ax.get_title() for ax in joint] == ["p", "v"] and joint[0].get_xlabel() == "t [s]"
+    assert [ax.get_title() for ax in joint] == ["p", "v"] and joint[-1].get_xlabel() == "time t [s]"
     for i, ax in enumerate(joint):
         solid = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
         dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
@@ -133,7 +134,8 @@ def test_evaluate_writes_table_summary_and_figures(tmp_path, monkeypatch, saved_
     assert all(p.is_file() for p in paths)
     bars = saved_figures["fig2_compare.png"].axes[0]
     assert bar_heights(bars) == [2, 0, 2, 0]  # per policy, per group
-    assert [t.get_text() for t in bars.get_legend().get_texts()] == ["dopri5", "rk4"]
+    legend = bars.get_legend() or saved_figures["fig2_compare.png"].legends[0]  # on the axes or below them
+    assert [t.get_text() for t in legend.get_texts()] == ["dopri5", "rk4"]
     assert all(tick_labels(ax) == ["dopri5", "rk4"] and box_count(ax) == 2
                for ax in saved_figures["fig3_compare.png"].axes)
     rk4 = pd.read_csv(tmp_path / "eval_rk4" / "per_trajectory.csv")

@@ -160,7 +160,7 @@ def test_qr_rule_is_strict():
 
 
 def test_distance_filter_details():
-    from approximators import DistanceFilter, KeepAll, make_filter
+    from approximators import DistanceFilter, KeepAll
     from approximators.filters import filter_from_config
     from torchtraj.errors import ConfigError
 
@@ -177,8 +177,8 @@ def test_distance_filter_details():
     assert KeepAll().select(torch.zeros(1, 1, dtype=torch.float64), x_new).n_offered == 3
     with pytest.raises(ConfigError, match="min_distance"):
         DistanceFilter(-0.1)
-    with pytest.raises(ConfigError, match="svd"):
-        make_filter("svd")
+    with pytest.raises(ConfigError):
+        filter_from_config({"class_path": "approximators.filters.SVDFilter"})  # no such filter
     with pytest.raises(ConfigError, match="class_path"):
         filter_from_config({"init_args": {}})
     with pytest.raises(ConfigError):

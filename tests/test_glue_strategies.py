@@ -14,8 +14,8 @@ import torch
 
 from torchtraj.box import Box
 from torchtraj.errors import ConfigError, ShapeError
-from torchtraj.learning.context import make_flow, make_rollout
-from torchtraj.learning.settings import StrategySimulation, nearest
+from torchtraj.learning.context import StrategySimulation, make_flow, make_rollout
+from torchtraj.learning.loop import nearest
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.strategies import (
     AdjointStrategy,

@@ -17,8 +17,7 @@ import torchtraj
 from approximators import Approximator, ExactGP
 from torchtraj.errors import ConfigError
 from torchtraj.learning import HermiteSimpson, LearningLoop
-from torchtraj.learning.context import make_rollout
-from torchtraj.learning.settings import StrategySimulation
+from torchtraj.learning.context import StrategySimulation, make_rollout
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.strategies import AdjointStrategy, FixedStarts, HaltonStrategy, SimulationStrategy, StrategyContext
 from torchtraj.systems import DoubleIntegrator

@@ -140,3 +140,15 @@ def test_learning_curve_study_evaluates_each_budget_from_the_saved_approximators
     report = write_report(study, figures=[{"kind": "curves", "name": "curve", "evaluation": "dg"}])
     assert "| gp | uniform |" in report.read_text()
     assert (study / "curve.png").is_file() and (study / "curve.pdf").is_file()
+
+
+def test_scan_cells_reads_cell_directories(tmp_path):
+    from torchtraj.study.curves import scan_cells
+
+    for name in ("full__gp__seed0", "uniform_ball__ensemble__seed12", "not a cell"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "cells.json").write_text("[]")
+    assert scan_cells(tmp_path) == [
+        {"name": "full__gp__seed0", "scenario": "full", "approximator": "gp", "seed": 0},
+        {"name": "uniform_ball__ensemble__seed12", "scenario": "uniform_ball", "approximator": "ensemble",
+         "seed": 12}]

@@ -16,9 +16,23 @@ import pandas as pd
 from torchtraj.errors import StoreError
 
 _BUDGET = re.compile(r"^budget_(\d+)$")
+_CELL = re.compile(r"^(?P<scenario>.+)__(?P<approximator>.+)__seed(?P<seed>\d+)$")
 
 #: what a curve can show: column of the table -> label
 CURVE_METRICS = {"success": "successes [% of test starts]", "reached": "reached 1e-3 [% of test starts]"}
+
+
+def scan_cells(study: Path | str) -> list[dict]:
+    """Cell records ``{name, scenario, approximator, seed}`` from the study's cell directories
+    (``<scenario>__<approximator>__seed<k>``), for a study still running or stopped mid-way, whose
+    ``cells.json`` lists only the cells that finished."""
+    out = []
+    for path in sorted(Path(study).iterdir()):
+        match = _CELL.match(path.name)
+        if path.is_dir() and match:
+            out.append({"name": path.name, "scenario": match["scenario"], "approximator": match["approximator"],
+                        "seed": int(match["seed"])})
+    return out
 
 
 def curve_table(study: Path | str, evaluation: str, cells: list[dict]) -> pd.DataFrame:

@@ -19,7 +19,7 @@ import pandas as pd
 from torchtraj.errors import StoreError
 from torchtraj.evaluation.plots import plot_fig2, plot_fig3
 from torchtraj.io import atomic_write_bytes
-from torchtraj.study.curves import CURVE_METRICS, curve_summary, curve_table, plot_learning_curves
+from torchtraj.study.curves import CURVE_METRICS, curve_summary, curve_table, plot_learning_curves, scan_cells
 
 #: per-run quantities of the comparison table: (column, how to reduce a run's table)
 RUN_METRICS = {
@@ -126,7 +126,7 @@ def write_report(study: Path, figures: list[dict] | None = None, comparisons: li
                                     for label, t in tables.items()])
             parts.append(f"## {name}\n\n![{name}]({path.name})\n\n" + _markdown(summary.round(4)))
         elif spec["kind"] == "curves":
-            table = curve_table(study, spec["evaluation"], load_cells(study))
+            table = curve_table(study, spec["evaluation"], scan_cells(study))  # finished or not
             metric = spec.get("metric", "success")
             path = plot_learning_curves(table, study / f"{name}.png", metric, spec.get("title"))
             summary = curve_summary(table, metric)
