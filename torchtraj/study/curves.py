@@ -49,7 +49,7 @@ def curve_table(study: Path | str, evaluation: str, cells: list[dict]) -> pd.Dat
             continue
         for sub in sorted(root.iterdir()):
             match = _BUDGET.match(sub.name)
-            if not match or not (sub / "per_trajectory.csv").is_file():
+            if not match or not (sub / "summary.json").is_file():  # written last: the evaluation finished
                 continue
             table = pd.read_csv(sub / "per_trajectory.csv")
             rows.append({"scenario": record["scenario"], "approximator": record["approximator"],
