@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import torch
 
-from torchtraj.errors import NonFiniteError
 from torchtraj.evaluation import FAILURE_EVENTS, ReferenceCase, evaluate_cases
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.simulation import CallablePolicy, LinearFeedback, LQRPIController, SwitchedPolicy, simulate
@@ -53,14 +52,10 @@ def test_closest_approach_before_the_misbehaviour_is_below_c_succ():
 @pytest.mark.parametrize("after, clip, method, event", [
     (lambda x: torch.ones_like(x[:, :1]), True, "dopri5", "left_box"),  # accelerates into the wall at q = 5
     # the simulator's numerical-failure events: an overflowing state is rejected by dopri5 until the
-    # step underflows, and ends an rk4 row as non-finite.  Today the system's dynamics raise
-    # NonFiniteError on the overflowed stage state before the simulator can report the event.
-    pytest.param(lambda x: torch.full_like(x[:, :1], HUGE), False, "dopri5", "step_size_underflow",
-                 marks=pytest.mark.xfail(raises=NonFiniteError, strict=True,
-                                         reason="simulator: dynamics raise on a non-finite stage")),
-    pytest.param(lambda x: torch.full_like(x[:, :1], HUGE), False, "rk4", "non_finite",
-                 marks=pytest.mark.xfail(raises=NonFiniteError, strict=True,
-                                         reason="simulator: dynamics raise on a non-finite stage")),
+    # step underflows, and ends an rk4 row as non-finite (the simulator gives NaN derivatives for an
+    # overflowed stage state instead of letting the dynamics raise on it)
+    (lambda x: torch.full_like(x[:, :1], HUGE), False, "dopri5", "step_size_underflow"),
+    (lambda x: torch.full_like(x[:, :1], HUGE), False, "rk4", "non_finite"),
 ], ids=["left_box", "overflow_dopri5", "overflow_rk4"])
 def test_a_failure_event_after_a_close_approach_is_no_success(after, clip, method, event):
     system = DoubleIntegrator()

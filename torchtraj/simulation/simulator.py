@@ -149,14 +149,25 @@ class _ClosedLoop:
 
     def rhs(self, mm: torch.Tensor) -> Callable:
         """``rhs(t (m,), y (m, n_y), rows) -> ydot (m, n_y)`` with the modes ``mm (m,)`` in force."""
-        def rhs(tt, yy, _rows):
+        def finite_rhs(tt, yy, m_rows):
             x, aux = self.split(yy)
-            u = self.policy.control(tt, x, aux, mm)
-            parts = [self.system.dynamics(x, u), self.policy.aux_derivative(tt, x, aux, mm)]
+            u = self.policy.control(tt, x, aux, m_rows)
+            parts = [self.system.dynamics(x, u), self.policy.aux_derivative(tt, x, aux, m_rows)]
             if self.running_cost is not None:
                 parts.append(self.running_cost(x, u).reshape(-1, 1))
-            self.calls += 1
             return torch.cat(parts, -1)
+
+        def rhs(tt, yy, _rows):
+            self.calls += 1
+            ok = torch.isfinite(yy).all(-1)
+            if bool(ok.all()):
+                return finite_rhs(tt, yy, mm)
+            # an overflowed stage state: NaN derivatives for those rows (the dynamics would refuse
+            # them), so that the step is rejected and the row ends as step_size_underflow / non_finite
+            out = torch.full_like(yy, math.nan)
+            if bool(ok.any()):
+                out[ok] = finite_rhs(tt[ok], yy[ok], mm[ok])
+            return out
         return rhs
 
     def guards(self, tt, yy, mm) -> torch.Tensor:
@@ -338,9 +349,8 @@ class _StepControl:
         """``(finite, accept, h_next)`` for an attempted ``step`` of sizes ``h_try`` (all ``(m,)``)."""
         y = ws.y
         finite = torch.isfinite(step.y1).all(-1) & torch.isfinite(step.f1).all(-1)
-        if step.error is None:
-            accept = torch.ones_like(finite)
-            return finite, accept, ws.h
+        if step.error is None:  # fixed step: a non-finite step is not taken (the row ends non_finite)
+            return finite, finite.clone(), ws.h
         scale = self.atol + torch.maximum(y.abs(), step.y1.abs())[:, self.err_mask] * self.rtol
         err = (step.error[:, self.err_mask] / scale).pow(2).sum(-1).div(self.n_err).sqrt()
         err = torch.where(finite, err, torch.full_like(err, math.inf))
