@@ -121,27 +121,35 @@ def test_scenario_runs(tmp_path, name):
     assert log["strategy"].iloc[1] in {n.replace("Strategy", "").lower() for n in names} | {"goal_ball"}
 
 
+def tiny_testsets(tmp_path):
+    """The two Manutec r3 test-set configs at tiny size: 1 start per distance group, 2 previous-work starts."""
+    dg, pw = tmp_path / "dg", tmp_path / "pw"
+    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(dg),
+          "--n_per_group", "1", "--progress", "false"])
+    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(pw),
+          "--n_total", "2", "--progress", "false"])
+    return dg, pw
+
+
+def on_tiny_testsets(evaluations: dict, dg, pw) -> dict:
+    """A study's evaluations pointed at the tiny test sets."""
+    return {name: {**spec, "testset": str(dg if spec["testset"].endswith("distance_groups") else pw)}
+            for name, spec in evaluations.items()}
+
+
 @pytest.mark.slow
 def test_manutec_testsets_run(tmp_path):
-    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(tmp_path / "dg"),
-          "--n_per_group", "1", "--progress", "false"])
-    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(tmp_path / "pw"),
-          "--n_total", "2", "--progress", "false"])
-    assert len(TrajectoryStore(tmp_path / "dg").keys()) == 6 and len(TrajectoryStore(tmp_path / "pw").keys()) == 2
+    dg, pw = tiny_testsets(tmp_path)
+    assert len(TrajectoryStore(dg).keys()) == 6 and len(TrajectoryStore(pw).keys()) == 2
 
 
 @pytest.mark.slow
 def test_paper_study_and_report_run(tmp_path):
     """configs/study/paper.yaml at budget 2 on tiny test sets (one seed in the approximator block),
     then configs/study/paper_report.yaml on it."""
-    dg, pw = tmp_path / "dg", tmp_path / "pw"
-    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(dg),
-          "--n_per_group", "1", "--progress", "false"])
-    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(pw),
-          "--n_total", "2", "--progress", "false"])
+    dg, pw = tiny_testsets(tmp_path)
     paper = yaml.safe_load((CONFIGS / "study" / "paper.yaml").read_text())
-    evaluations = {name: {**spec, "testset": str(dg if spec["testset"].endswith("distance_groups") else pw)}
-                   for name, spec in paper["evaluations"].items()}
+    evaluations = on_tiny_testsets(paper["evaluations"], dg, pw)
     grid = [dict(block, seeds=[0]) for block in paper["grid"]]
     overlay = tmp_path / "overlay.yaml"
     overlay.write_text(yaml.safe_dump({
@@ -161,14 +169,9 @@ def test_paper_study_and_report_run(tmp_path):
 def test_learning_curve_study_and_report_run(tmp_path):
     """configs/study/learning_curves.yaml cut to two GP cells (a paper strategy mix and a random
     baseline) at budgets [1, 2] on tiny test sets, then its report: both curve figures."""
-    dg, pw = tmp_path / "dg", tmp_path / "pw"
-    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(dg),
-          "--n_per_group", "1", "--progress", "false"])
-    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(pw),
-          "--n_total", "2", "--progress", "false"])
+    dg, pw = tiny_testsets(tmp_path)
     study = yaml.safe_load((CONFIGS / "study" / "learning_curves.yaml").read_text())
-    evaluations = {name: {**spec, "testset": str(dg if spec["testset"].endswith("distance_groups") else pw)}
-                   for name, spec in study["evaluations"].items()}
+    evaluations = on_tiny_testsets(study["evaluations"], dg, pw)
     overlay = tmp_path / "overlay.yaml"
     overlay.write_text(yaml.safe_dump({
         "out": str(tmp_path / "curves"), "evaluations": evaluations, "budgets": [1, 2],
