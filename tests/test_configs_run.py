@@ -31,6 +31,7 @@ COVERED = {
     "study/tiny.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
     "study/tiny_report.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
     "pendulum_gp.yaml": "test_fit_runs_pendulum",
+    "manutec_r3.yaml": "test_recommended_fit_runs",
     "quickstart.yaml": "test_quickstart_chain",
     "testsets/quickstart.yaml": "test_quickstart_chain",
     "evaluate/quickstart.yaml": "test_quickstart_chain",
@@ -72,6 +73,19 @@ def test_fit_runs_pendulum(tmp_path):
     log = fit(tmp_path / "run", CONFIGS / "pendulum_gp.yaml")
     resolved = check_run(tmp_path / "run", log)
     assert resolved["system"]["class_path"] == "torchtraj.systems.Pendulum"
+
+
+def test_recommended_fit_runs(tmp_path):
+    """The recommended Manutec r3 configuration: incremental GP, the four strategies and DAgger."""
+    log = fit(tmp_path / "run", CONFIGS / "manutec_r3.yaml")
+    resolved = check_run(tmp_path / "run", log)
+    assert resolved["model"]["class_path"] == "approximators.ExactGP"
+    assert resolved["model"]["init_args"]["refit_every"] == 5
+    assert [s["class_path"].rsplit(".", 1)[1] for s in resolved["strategies"]] == [
+        "AdjointStrategy", "SensitivityStrategy", "SimulationStrategy", "HaltonStrategy", "DAggerStrategy"]
+    assert resolved["strategies"][3]["init_args"]["scramble"] is True
+    approx = Approximator.load(tmp_path / "run" / "approximator.pt")
+    assert approx.refit_every == 5
 
 
 def test_quickstart_chain(tmp_path):

@@ -24,17 +24,18 @@ scenarios:
   halton_dagger: configs/scenarios/seeded/halton_dagger.yaml
   full_points80: configs/scenarios/seeded/full_points80.yaml
   full_control_spaced: configs/scenarios/seeded/full_control_spaced.yaml
-grid:   # one block per seed, so that a partly done study has every scenario at its first seeds
-  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
-     approximators: [gp], seeds: [0]}
-  - {scenarios: [full_dagger], approximators: [ensemble], seeds: [0]}
-  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
-     approximators: [gp], seeds: [1]}
-  - {scenarios: [full, full_dagger], approximators: [gp_incremental], seeds: [0, 1, 2]}
-  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
-     approximators: [gp], seeds: [2]}
-  - {scenarios: [full, halton, full_dagger, uniform_ball, latin_hypercube, full_c], approximators: [ensemble],
+grid:   # blocks in order of priority, so that a partly done study has the most telling cells first
+  # the recommended configuration (configs/manutec_r3.yaml = gp_incremental x full_dagger)
+  - {scenarios: [full_dagger], approximators: [gp_incremental], seeds: [0, 1, 2]}
+  # the four sampling families with the incremental GP (the approximator of the recommended run)
+  - {scenarios: [full, halton, uniform_ball, latin_hypercube, full_c], approximators: [gp_incremental],
      seeds: [0, 1, 2]}
+  # the four sampling families with the deep ensemble
+  - {scenarios: [full, halton, uniform_ball, latin_hypercube], approximators: [ensemble], seeds: [0, 1, 2]}
+  # the paper's GP (hyperparameters refitted after every trajectory) and the other levers
+  - {scenarios: [full, halton, full_dagger, uniform_ball, halton_dagger, latin_hypercube, full_c],
+     approximators: [gp], seeds: [0, 1, 2]}
+  - {scenarios: [full_dagger, full_c], approximators: [ensemble], seeds: [0, 1, 2]}
   - {scenarios: [full_points80, full_control_spaced], approximators: [gp], seeds: [0, 1, 2]}
 budgets: [10, 20, 30, 60, 100]
 evaluations:
