@@ -139,6 +139,24 @@ def test_learning_curve_study_evaluates_each_budget_from_the_saved_approximators
     assert table["n"].eq(6).all()
     report = write_report(study, figures=[{"kind": "curves", "name": "curve", "evaluation": "dg"}])
     assert "| gp | uniform |" in report.read_text()
+
+    # resuming seed 0 alone after one of its evaluations was lost: the other evaluation keeps its
+    # wall time, the lost one is redone, and cells.json still holds seed 1's record
+    before = {r["name"]: r for r in json.loads((study / "cells.json").read_text())}
+    lost = study / "uniform__gp__seed0" / "dg" / "budget_002" / "summary.json"
+    lost.unlink()
+    again = run_study(out=study, base_configs={"gp": str(CONFIGS / "double_integrator_gp.yaml")},
+                      scenarios={"uniform": str(overlay)},
+                      grid=[{"scenarios": ["uniform"], "approximators": ["gp"], "seeds": [0]}],
+                      evaluations={"dg": {"testset": str(testset), "system": "double_integrator", "n_plot": 0}},
+                      budgets=[1, 2], executor="serial")
+    assert lost.is_file() and [r["name"] for r in again] == ["uniform__gp__seed0"]
+    after = {r["name"]: r for r in json.loads((study / "cells.json").read_text())}
+    assert after["uniform__gp__seed1"] == before["uniform__gp__seed1"]
+    seed0, seed0_before = after["uniform__gp__seed0"]["evaluations"], before["uniform__gp__seed0"]["evaluations"]
+    assert seed0["dg@1"] == seed0_before["dg@1"]
+    assert seed0["dg@2"]["wall_time"] != seed0_before["dg@2"]["wall_time"]
+    assert after["uniform__gp__seed0"]["fit_wall_time"] > before["uniform__gp__seed0"]["fit_wall_time"]
     assert (study / "curve.png").is_file() and (study / "curve.pdf").is_file()
 
 

@@ -90,21 +90,27 @@ def run_cell(task: CellTask) -> dict:
     targets = [(name, budget, evaluation_dir(cell_dir, name, budget))
                for name in task.evaluations for budget in (task.budgets or [None])]
     previous = cell_dir / "cell.json"
-    if all((out / "summary.json").exists() for _, _, out in targets) and previous.exists():
-        return json.loads(previous.read_text())  # finished in an earlier session
+    earlier = json.loads(previous.read_text()) if previous.exists() else {}
+    if all((out / "summary.json").exists() for _, _, out in targets) and earlier:
+        return earlier  # finished in an earlier session
     start = time.perf_counter()
     overrides = {**task.fit_overrides, "run.run_dir": str(run_dir)}
     if task.budgets:  # a learning curve: one run up to the largest budget, evaluated at each
         overrides["budget"] = max(task.budgets)
     config = experiment.load_fit_config(task.configs, overrides, seed=task.cell.seed)
     experiment.fit_config(config, run_dir, progress=False, logger="none")
-    record["fit_wall_time"] = time.perf_counter() - start
+    # a resumed cell adds its time to the earlier sessions' and keeps their evaluations' wall times
+    record["fit_wall_time"] = earlier.get("fit_wall_time", 0.0) + time.perf_counter() - start
     for name, budget, out_dir in targets:
+        key = name if budget is None else f"{name}@{budget}"
+        done_before = earlier.get("evaluations", {}).get(key)
+        if (out_dir / "summary.json").exists() and done_before is not None:
+            record["evaluations"][key] = done_before
+            continue
         start = time.perf_counter()
         if not (out_dir / "summary.json").exists():
             experiment.evaluate_run(run_dir, out_dir=out_dir, label=task.cell.name, progress=False, budget=budget,
                                     **task.evaluations[name])
-        key = name if budget is None else f"{name}@{budget}"
         record["evaluations"][key] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start,
                                       "evaluation": name, "budget": budget}
     atomic_write_bytes(previous, json.dumps(record, indent=1).encode())
@@ -181,12 +187,16 @@ def run_study(
                       {name: evaluations[name] for name in names}, overrides_of(fit_overrides), budgets)
              for cell, names in cells.items()]
     records: list[dict | None] = [None] * len(tasks)
+    # cells.json keeps the records of cells that an earlier invocation (another grid) finished
+    index = out / "cells.json"
+    kept = [r for r in (json.loads(index.read_text()) if index.exists() else [])
+            if r.get("name") not in {task.cell.name for task in tasks}]
 
     def on_result(i: int, record: dict) -> None:
         records[i] = record
         log.info("cell %s done: %s", tasks[i].cell.name, record.get("error", "ok"))
         done = [r for r in records if r is not None]
-        atomic_write_bytes(out / "cells.json", json.dumps(done, indent=1).encode())
+        atomic_write_bytes(index, json.dumps(kept + done, indent=1).encode())
 
     def on_failure(i: int, task: CellTask, reason: str) -> dict:
         return _failed(task, reason)
