@@ -1,7 +1,7 @@
 """Wall time of a full learning run split by stage, and peak memory.
 
     .venv/bin/python bench/loop.py                                   # Manutec r3, GP, 30 trajectories
-    .venv/bin/python bench/loop.py --config configs/quickstart.yaml  # any fit config
+    .venv/bin/python bench/loop.py --config configs/manutec_r3.yaml   # any fit config
     .venv/bin/python bench/loop.py --from-run results/paper/full__gp__seed0/run   # split of a finished run
     .venv/bin/python bench/loop.py --refit-every 5                   # incremental GP updates (ExactGP only)
 

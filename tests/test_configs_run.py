@@ -31,8 +31,7 @@ COVERED = {
     "study/tiny.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
     "study/tiny_report.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
     "pendulum_gp.yaml": "test_fit_runs_pendulum",
-    "manutec_r3.yaml": "test_recommended_fit_runs",
-    "quickstart.yaml": "test_quickstart_chain",
+    "manutec_r3.yaml": "test_quickstart_chain",
     "testsets/quickstart.yaml": "test_quickstart_chain",
     "evaluate/quickstart.yaml": "test_quickstart_chain",
     **{name: f"test_manutec_fit_runs[{name}] (slow)" for name in MANUTEC_FITS},
@@ -75,30 +74,25 @@ def test_fit_runs_pendulum(tmp_path):
     assert resolved["system"]["class_path"] == "torchtraj.systems.Pendulum"
 
 
-def test_recommended_fit_runs(tmp_path):
-    """The recommended Manutec r3 configuration: incremental GP, the four strategies and DAgger."""
-    log = fit(tmp_path / "run", CONFIGS / "manutec_r3.yaml")
-    resolved = check_run(tmp_path / "run", log)
-    assert resolved["model"]["class_path"] == "approximators.ExactGP"
-    assert resolved["model"]["init_args"]["refit_every"] == 5
-    assert [s["class_path"].rsplit(".", 1)[1] for s in resolved["strategies"]] == [
-        "AdjointStrategy", "SensitivityStrategy", "SimulationStrategy", "HaltonStrategy", "DAggerStrategy"]
-    assert resolved["strategies"][3]["init_args"]["scramble"] is True
-    approx = Approximator.load(tmp_path / "run" / "approximator.pt")
-    assert approx.refit_every == 5
-
-
 def test_quickstart_chain(tmp_path):
-    """The README's quick start on the Manutec r3 at budget 2 and one test trajectory per group."""
+    """The README's quick start (the recommended configuration into runs/quickstart) on the Manutec r3
+    at budget 2 and one test trajectory per group."""
     testset = tmp_path / "testset"
     main(["testset", "--config", str(CONFIGS / "testsets" / "quickstart.yaml"), "--out", str(testset),
           "--n_per_group", "1", "--progress", "false"])
     store = TrajectoryStore(testset)
     assert len(store.keys()) == 6
     run = tmp_path / "run"
-    log = fit(run, CONFIGS / "quickstart.yaml")
+    log = fit(run, CONFIGS / "manutec_r3.yaml")
     resolved = check_run(run, log)
     assert resolved["system"]["class_path"] == "torchtraj.systems.ManutecR3"
+    # the recommended settings: incremental GP, the paper's four strategies (seeded Halton) and DAgger
+    assert resolved["model"]["class_path"] == "approximators.ExactGP"
+    assert resolved["model"]["init_args"]["refit_every"] == 5
+    assert [s["class_path"].rsplit(".", 1)[1] for s in resolved["strategies"]] == [
+        "AdjointStrategy", "SensitivityStrategy", "SimulationStrategy", "HaltonStrategy", "DAggerStrategy"]
+    assert resolved["strategies"][3]["init_args"]["scramble"] is True
+    assert Approximator.load(run / "approximator.pt").refit_every == 5
     out = tmp_path / "evaluation"
     main(["evaluate", "--config", str(CONFIGS / "evaluate" / "quickstart.yaml"), "--policy", str(run),
           "--testset", str(testset), "--out_dir", str(out), "--limit", "2", "--n_plot", "1", "--progress", "false"])

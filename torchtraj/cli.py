@@ -48,7 +48,7 @@ states chosen by strategies (adjoint, sensitivity, simulation, Halton), trains a
 approximator (exact GP, MC-dropout MLP, deep ensemble) on the trajectories and evaluates the
 learned policy in closed loop.  Every subcommand takes YAML configs (--config, repeatable; later
 ones override earlier ones) and dotted options; --print_config shows the resolved config.
-Start with `bash scripts/quickstart.sh` or `torchtraj fit --config configs/quickstart.yaml`."""
+Start with `bash scripts/quickstart.sh` or `torchtraj fit --config configs/manutec_r3.yaml`."""
 
 
 class Workbench:
