@@ -197,6 +197,7 @@ def test_switched_policy_hands_over_at_located_time_and_fails_outside_pi_region(
     res = simulate(system, SwitchedPolicy(learned, pi, c_in=0.15, c_out=0.5), x0, 40.0, **opts)
     assert res.event == ["left_pi_region"]
     assert float(res.event_time[0]) == pytest.approx(t_in, abs=1e-9)
+    assert float(res.switch_time[0]) == pytest.approx(t_in, abs=1e-9)  # the hand-over happened, then the exit
     # a destabilising "PI" gain leaves the region c_out = 2 at a located time
     bad = LQRPIController(-pi.K, -pi.K_i, [0.0, 0.0], [0.0], (0,))
     res = simulate(system, SwitchedPolicy(learned, bad, c_in=0.15, c_out=2.0), x0, 40.0, **opts)

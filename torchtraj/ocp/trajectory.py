@@ -128,7 +128,9 @@ class Trajectory:
         grid = np.linspace(0.0, self.final_time, fine)
         u = self.control_at(grid)
         span = np.ptp(u, axis=0)
-        rate = np.abs(np.diff(u, axis=0)) / np.where(span > 0, span, 1.0)  # (fine - 1, n_u) per cell
+        # an output constant up to the interpolant's round-off has no rate (its noise is not a switch)
+        varies = span > 1e-9 * np.maximum(1.0, np.abs(u).max(axis=0))
+        rate = np.abs(np.diff(u, axis=0)) * np.where(varies, 1.0 / np.where(varies, span, 1.0), 0.0)
         weight = rate.sum(axis=1)
         uniform = np.full(fine - 1, 1.0 / (fine - 1))
         density = uniform if weight.sum() <= 0 else 0.5 * uniform + 0.5 * weight / weight.sum()

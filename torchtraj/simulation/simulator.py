@@ -408,19 +408,21 @@ def _transition(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, ti: torch.Te
     """Apply the policy's transition at positions ``ti`` (after their accepted steps); returns ``failed``.
 
     A new mode whose guard holds at once (e.g. outside the PI region) transitions again; the
-    first successful transition sets the switch time; surviving rows get a fresh derivative.
+    first successful transition sets the switch time (also when the next one, at the same
+    instant, fails); surviving rows get a fresh derivative.
     """
     policy, n_x, n_aux = loop.policy, loop.n_x, loop.n_aux
     t, y, mode, rows = ws.t, ws.y, ws.mode, ws.rows
     x, aux = loop.split(y[ti])
     aux, new_mode, failed = policy.transition(t[ti], x, aux, mode[ti], torch.ones_like(ti, dtype=torch.bool))
+    switched = ~failed
     again = (policy.guard(t[ti], x, aux, new_mode) >= 0) & ~failed
     if bool(again.any()):
         aux, new_mode, failed2 = policy.transition(t[ti], x, aux, new_mode, again)
         failed = failed | (failed2 & again)
     y[ti] = torch.cat([x, aux, y[ti, n_x + n_aux:]], -1)
     mode[ti] = new_mode
-    first = torch.isnan(rec.switch_time[rows[ti]]) & ~failed
+    first = torch.isnan(rec.switch_time[rows[ti]]) & switched
     rec.switch_time[rows[ti][first]] = t[ti][first]
     ok = ti[~failed]
     if ok.numel():
