@@ -109,3 +109,31 @@ def test_sample_uniform_and_control_spaced():
         traj.sample(1)
     with pytest.raises(ConfigError, match="spacing"):
         traj.sample(5, spacing="random")
+
+
+def test_control_spaced_times_invert_the_closed_form_density():
+    """u1 linear over [0, 1] (span 2), u2 a ramp of span 3 on [0.5, 0.75] only: per unit time each
+    output carries a total rate of 1, so the density is 0.5 (uniform) + 0.5 (u1 + u2) / 2, i.e.
+    0.75 + 1 inside the ramp, and the samples are the inverse of that CDF."""
+    t = np.linspace(0.0, 1.0, 9)  # Hermite-Simpson: nodes every 0.25, the ramp's kinks on nodes
+    u = np.stack([2 * t - 1, 3 * np.clip((t - 0.5) / 0.25, 0.0, 1.0)], -1)
+    traj = Trajectory(t=t, x=np.zeros((9, 1)), u=u, costate=np.zeros((9, 1)), x_start=np.zeros(1),
+                      final_time=1.0, cost=0.0, success=True, status="ok", method="hermite_simpson",
+                      xdot=np.zeros((9, 1)))
+    levels = np.linspace(0.0, 1.0, 17)
+    inverse = np.interp(levels, [0.0, 0.375, 0.8125, 1.0], [0.0, 0.5, 0.75, 1.0])
+    times, _, controls = traj.sample(17, spacing="control")
+    np.testing.assert_allclose(times, inverse, atol=2e-3)  # the 2000-point grid's resolution
+    np.testing.assert_allclose(controls, traj.control_at(times))
+
+
+def test_interpolation_edge_cases_and_defaults():
+    two = Trajectory(t=np.array([0.0, 1.0]), x=np.array([[0.0], [2.0]]), u=np.array([[1.0], [3.0]]),
+                     costate=np.array([[0.0], [1.0]]), x_start=np.zeros(1), final_time=1.0, cost=0.0,
+                     success=True, status="ok", method="trapezoidal", xdot=np.array([[2.0], [2.0]]))
+    np.testing.assert_allclose(two.state_at(0.25), [0.5])  # two grid points are enough to interpolate
+    np.testing.assert_allclose(two.control_at(0.25), [1.5])
+    assert two.sample(2)[0].tolist() == [0.0, 1.0]  # n = 2: the end points
+    assert polynomial_trajectory("hermite_simpson").sample()[0].shape == (40,)  # docs/method.md: 40 points
+    ints = Trajectory.failed([1, 2, 3], 1, "x")
+    assert ints.x_start.dtype == np.float64
