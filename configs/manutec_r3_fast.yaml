@@ -1,0 +1,40 @@
+# The fast Manutec r3 configuration (RESULTS.md, "Learning quality"; 27 s for 30 trajectories on the
+# idle 2-core machine, second best over seeds after configs/manutec_r3.yaml): the paper's exact GP
+# with incremental updates (hyperparameters kept for 5 trajectories, the Cholesky factor extended
+# by block updates), the paper's four strategies with a scrambled Halton sequence seeded by the
+# run, and a fifth, DAgger-like strategy that solves from states where the current policy's
+# rollouts from probe starts leave the box.  The paper-faithful settings stay in
+# manutec_r3_gp.yaml.
+#   torchtraj fit --config configs/manutec_r3_fast.yaml
+#   torchtraj evaluate --policy runs/manutec_r3_fast --testset data/cache/testsets/distance_groups
+seed_everything: 0
+run:
+  run_dir: runs/manutec_r3_fast
+system:
+  class_path: torchtraj.systems.ManutecR3
+  init_args:
+    load_mass: 0.0
+solver:
+  class_path: torchtraj.learning.HermiteSimpson
+  init_args:
+    intervals: 50
+model:
+  class_path: approximators.ExactGP
+  init_args:
+    lengthscale_lower: 0.5
+    kernel: rbf
+    refit_every: 5
+handover: configs/handover/manutec_r3_paper.yaml
+strategies:
+  - class_path: torchtraj.strategies.AdjointStrategy
+    init_args: {mu: 0.1}
+  - class_path: torchtraj.strategies.SensitivityStrategy
+    init_args: {mu: 0.1, grid_points: 15, delta_t: 0.05, eps: 1.0e-6}
+  - class_path: torchtraj.strategies.SimulationStrategy
+    init_args: {mu: 0.1, grid_points: 200}
+  - class_path: torchtraj.strategies.HaltonStrategy
+    init_args: {mu: 0.3, scramble: true}
+  - class_path: torchtraj.strategies.DAggerStrategy
+    init_args: {probes: 16, radius: 0.3, horizon: 1.5, lead: 0.1}
+budget: 30
+points_per_trajectory: 40
