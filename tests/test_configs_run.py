@@ -20,7 +20,7 @@ from torchtraj.ocp.store import TrajectoryStore
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 QUIET = ["--run.progress", "false", "--run.logger", "none"]
-MANUTEC_FITS = ["manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml",
+MANUTEC_FITS = ["manutec_r3.yaml", "manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml",
                 "manutec_r3_gp_incremental.yaml"]
 SCENARIOS = sorted(p.relative_to(CONFIGS / "scenarios").as_posix() for p in (CONFIGS / "scenarios").rglob("*.yaml"))
 
@@ -31,7 +31,7 @@ COVERED = {
     "study/tiny.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
     "study/tiny_report.yaml": "test_study.py::test_tiny_grid_runs_side_by_side_resumes_and_reports",
     "pendulum_gp.yaml": "test_fit_runs_pendulum",
-    "manutec_r3.yaml": "test_quickstart_chain",
+    "manutec_r3_fast.yaml": "test_quickstart_chain",
     "testsets/quickstart.yaml": "test_quickstart_chain",
     "evaluate/quickstart.yaml": "test_quickstart_chain",
     **{name: f"test_manutec_fit_runs[{name}] (slow)" for name in MANUTEC_FITS},
@@ -75,18 +75,18 @@ def test_fit_runs_pendulum(tmp_path):
 
 
 def test_quickstart_chain(tmp_path):
-    """The README's quick start (the recommended configuration into runs/quickstart) on the Manutec r3
-    at budget 2 and one test trajectory per group."""
+    """The README's quick start (the fast configuration into runs/quickstart) on the Manutec r3 at
+    budget 2 and one test trajectory per group."""
     testset = tmp_path / "testset"
     main(["testset", "--config", str(CONFIGS / "testsets" / "quickstart.yaml"), "--out", str(testset),
           "--n_per_group", "1", "--progress", "false"])
     store = TrajectoryStore(testset)
     assert len(store.keys()) == 6
     run = tmp_path / "run"
-    log = fit(run, CONFIGS / "manutec_r3.yaml")
+    log = fit(run, CONFIGS / "manutec_r3_fast.yaml")
     resolved = check_run(run, log)
     assert resolved["system"]["class_path"] == "torchtraj.systems.ManutecR3"
-    # the recommended settings: incremental GP, the paper's four strategies (seeded Halton) and DAgger
+    # the fast settings: incremental GP, the paper's four strategies (seeded Halton) and DAgger
     assert resolved["model"]["class_path"] == "approximators.ExactGP"
     assert resolved["model"]["init_args"]["refit_every"] == 5
     assert [s["class_path"].rsplit(".", 1)[1] for s in resolved["strategies"]] == [
@@ -109,6 +109,20 @@ def test_quickstart_chain(tmp_path):
         assert 0 <= row.end_time <= row.event_time
         assert 0 < row.final_distance <= float(((start - goal) ** 2).sum() ** 0.5) + 1e-12
     assert (out / "tip_path_cartesian.png").is_file()
+
+
+def test_recommended_config_is_the_ensemble_on_latin_hypercube_starts():
+    """What RESULTS.md recommends (its run is in the slow test_manutec_fit_runs)."""
+    from approximators import DeepEnsemble
+    from torchtraj.experiment import load_fit_config
+    from torchtraj.strategies import LatinHypercubeStrategy
+
+    config = load_fit_config([CONFIGS / "manutec_r3.yaml"])
+    assert isinstance(config.approximator, DeepEnsemble) and config.approximator.n_members == 5
+    (strategy,) = config.settings["strategies"]
+    assert isinstance(strategy, LatinHypercubeStrategy) and strategy.half_width == 0.3
+    assert config.settings["budget"] == 30 and config.settings["points_per_trajectory"] == 40
+    assert config.run["run_dir"] == "runs/manutec_r3"
 
 
 @pytest.mark.slow
