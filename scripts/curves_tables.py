@@ -75,10 +75,10 @@ def summary_table(study: Path) -> str:
 
 
 def replace_block(text: str, name: str, body: str) -> str:
-    pattern = re.compile(rf"(<!-- curves: {name} -->\n).*?(\n<!-- /curves: {name} -->)", re.S)
+    pattern = re.compile(rf"(<!-- curves: {name} -->\n)(?:.*?\n)?(<!-- /curves: {name} -->)", re.S)
     if not pattern.search(text):
         raise SystemExit(f"no <!-- curves: {name} --> block in the file")
-    return pattern.sub(lambda m: m.group(1) + body + m.group(2), text)
+    return pattern.sub(lambda m: m.group(1) + body + "\n" + m.group(2), text)
 
 
 def main() -> None:
