@@ -18,8 +18,9 @@ Needs the ``bench`` extra (``pip install -e .[bench]``: torchdiffeq) for the bas
    rtol 1e-8, atol 1e-9, from the paper's distance groups around ``x_0``: target <= 5 s.
 5. The same batch and policy through ``torchdiffeq.odeint`` (dopri5, same tolerances; one step size
    for the whole batch and its RMS norm over the batch): target ours / torchdiffeq <= 1.
-6. With ``--loop``: the recommended 30-trajectory learning run (``configs/manutec_r3_gp.yaml``),
-   default and with ``refit_every=5``: target <= 30 s on the idle machine.
+6. With ``--loop``: the 30-trajectory learning runs of the fast configuration
+   (``configs/manutec_r3_fast.yaml``) and the recommended one (``configs/manutec_r3.yaml``, a deep
+   ensemble: minutes): target <= 30 s on the idle machine.
 """
 
 from __future__ import annotations
@@ -142,10 +143,8 @@ def rollout_targets(device: str, n_train: int, horizon: float, repeats: int, run
     return t_ours, cpu_ours, t_diffeq, err, events, gp.n_train
 
 
-def loop_target(refit_every: int | None) -> float:
-    cmd = [sys.executable, str(ROOT / "bench" / "loop.py")]
-    if refit_every is not None:
-        cmd += ["--refit-every", str(refit_every)]
+def loop_target(config: str) -> float:
+    cmd = [sys.executable, str(ROOT / "bench" / "loop.py"), "--config", config]
     start = time.perf_counter()
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=os.environ | {"PYTHONPATH": str(ROOT)})
     wall = time.perf_counter() - start
@@ -193,11 +192,11 @@ def main() -> None:
         print(f"   torchdiffeq {t_diffeq:.2f} s; max |x_final - ours| over rows that ran to the horizon {err:.1e}")
         results.append(("simulator / torchdiffeq dopri5", f"{t_ours / t_diffeq:.2f}", "<= 1", t_ours <= t_diffeq))
     if args.loop:
-        print("6. 30-trajectory Manutec r3 GP learning run (bench/loop.py, own process):")
-        for refit in (None, 5):
-            wall = loop_target(refit)
-            name = "default" if refit is None else f"refit_every={refit}"
-            results.append((f"30-trajectory run, {name} [s]", f"{wall:.1f}", "<= 30 (idle)", wall <= 30))
+        print("6. 30-trajectory Manutec r3 learning runs (bench/loop.py, own process):")
+        for config in ("configs/manutec_r3_fast.yaml", "configs/manutec_r3.yaml"):
+            print(f"   {config}:")
+            wall = loop_target(config)
+            results.append((f"30-trajectory run, {Path(config).stem} [s]", f"{wall:.1f}", "<= 30 (idle)", wall <= 30))
     print()
     print(f"{'target':<52}{'figure':>18}{'goal':>20}  met")
     for name, figure, goal, met in results:

@@ -21,22 +21,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from torchtraj.errors import StoreError  # noqa: E402
 from torchtraj.study.curves import curve_table, scan_cells  # noqa: E402
 
 SUCCESS, REACHED = "distance_groups", "previous_work_lqr_joints"
 
 
-def _counts(study: Path, evaluation: str):
+def _counts(study: Path, evaluation: str, metric: str):
     try:
         table = curve_table(study, evaluation, scan_cells(study))
-    except Exception:  # noqa: BLE001 - no evaluation of this kind yet
+    except StoreError:  # no evaluation of this kind yet
         return None
-    table["count"] = (table["success" if evaluation == SUCCESS else "reached"] * table["n"] / 100).round()
+    table["count"] = (table[metric] * table["n"] / 100).round()
     return table
 
 
-def seeds_table(study: Path) -> str:
-    success, reached = _counts(study, SUCCESS), _counts(study, REACHED)
+def seeds_table(study: Path, success_evaluation: str = SUCCESS, reached_evaluation: str = REACHED) -> str:
+    """Every cell's counts per budget: successes of ``success_evaluation``, reached of ``reached_evaluation``."""
+    success = _counts(study, success_evaluation, "success")
+    reached = _counts(study, reached_evaluation, "reached")
     budgets = sorted(set(success["budget"]) | (set(reached["budget"]) if reached is not None else set()))
     keys = sorted({tuple(r) for r in success[["approximator", "scenario", "seed"]].itertuples(index=False)})
 
@@ -56,20 +59,26 @@ def seeds_table(study: Path) -> str:
     return "\n".join(lines)
 
 
-def summary_table(study: Path) -> str:
+def _spread(values) -> str:
+    std = values.std(ddof=1) if len(values) > 1 else 0.0
+    return f"{values.mean():.1f} +- {std:.1f}"
+
+
+def summary_table(study: Path, success_evaluation: str = SUCCESS, reached_evaluation: str = REACHED) -> str:
+    """Per (approximator, scenario, budget): mean, std, min and max over seeds, in percent."""
     lines = ["| approximator | scenario | trajectories | seeds | success % mean +- std | min - max "
              "| reached % mean +- std | min - max |", "|---|---|---|---|---|---|---|---|"]
-    success, reached = _counts(study, SUCCESS), _counts(study, REACHED)
+    success = _counts(study, success_evaluation, "success")
+    reached = _counts(study, reached_evaluation, "reached")
     for (approx, scenario, budget), sub in success.groupby(["approximator", "scenario", "budget"]):
-        line = f"| {approx} | {scenario} | {budget} | {len(sub)} | {sub.success.mean():.1f} +- " \
-               f"{sub.success.std(ddof=1) if len(sub) > 1 else 0:.1f} | {sub.success.min():.1f} - {sub.success.max():.1f} |"
+        line = (f"| {approx} | {scenario} | {budget} | {len(sub)} | {_spread(sub.success)} | "
+                f"{sub.success.min():.1f} - {sub.success.max():.1f} |")
         r = None if reached is None else reached[(reached.approximator == approx) & (reached.scenario == scenario)
                                                  & (reached.budget == budget)]
         if r is None or r.empty:
             line += " - | - |"
         else:
-            line += f" {r.reached.mean():.1f} +- {r.reached.std(ddof=1) if len(r) > 1 else 0:.1f} ({len(r)}) | " \
-                    f"{r.reached.min():.1f} - {r.reached.max():.1f} |"
+            line += f" {_spread(r.reached)} ({len(r)}) | {r.reached.min():.1f} - {r.reached.max():.1f} |"
         lines.append(line)
     return "\n".join(lines)
 

@@ -21,6 +21,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def closed_loop_at(policy, x):
+    """``xdot (n_x,)`` of the closed loop ``f(x, clip(mean(x)))`` at one state ``x (n_x,)``."""
+    u = policy.problem.control_box.clip(policy.approximator.predict_mean(x[None], grad=True))
+    return policy.system.dynamics(x[None], u)[0]
+
+
 def main() -> None:
     import pandas as pd
     import torch
@@ -42,19 +48,13 @@ def main() -> None:
         if not table.is_file():
             continue
         policy = load_policy(run, budget=args.budget)
-        system, problem = policy.system, policy.problem
-        goal = torch.as_tensor(problem.x_goal, dtype=torch.float64)
-
-        def closed_loop(x: torch.Tensor) -> torch.Tensor:
-            u = problem.control_box.clip(policy.approximator.predict_mean(x[None], grad=True))
-            return system.dynamics(x[None], u)[0]
-
-        jacobian = torch.autograd.functional.jacobian(closed_loop, goal)
+        goal = torch.as_tensor(policy.problem.x_goal, dtype=torch.float64)
+        jacobian = torch.autograd.functional.jacobian(lambda x, p=policy: closed_loop_at(p, x), goal)
         evaluation = pd.read_csv(table)
         exits = evaluation[evaluation["event"] == "left_box"]
         rows.append({**{k: cell[k] for k in ("approximator", "scenario", "seed")},
                      "max_real_eigenvalue": float(torch.linalg.eigvals(jacobian).real.max()),
-                     "xdot_norm_at_goal": float(closed_loop(goal).norm()),
+                     "xdot_norm_at_goal": float(closed_loop_at(policy, goal).norm()),
                      "successes": int(evaluation["success"].sum()), "n": len(evaluation),
                      "late_box_exits": int((exits["failure_time_fraction"] > 1.2).sum())})
     frame = pd.DataFrame(rows).sort_values(["approximator", "scenario", "seed"], ignore_index=True)

@@ -1,7 +1,10 @@
 """A 2 x 2 grid of tiny scenarios through the process executor, resumed, and its report."""
 
 import csv
+import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -12,7 +15,16 @@ from torchtraj.cli import TorchTrajCLI
 from torchtraj.ocp.testsets import generate_testset
 from torchtraj.study import run_study, write_report
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+
+
+def _script(name: str):
+    """A module of scripts/ (not a package), imported from its file."""
+    spec = importlib.util.spec_from_file_location(f"scripts_{name}", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def markdown_tables(text: str) -> list[pd.DataFrame]:
@@ -157,6 +169,31 @@ def test_learning_curve_study_evaluates_each_budget_from_the_saved_approximators
     assert seed0["dg@1"] == seed0_before["dg@1"]
     assert seed0["dg@2"]["wall_time"] != seed0_before["dg@2"]["wall_time"]
     assert after["uniform__gp__seed0"]["fit_wall_time"] > before["uniform__gp__seed0"]["fit_wall_time"]
+
+    # RESULTS.md's tables (scripts/curves_tables.py) count what the per-trajectory tables hold
+    tables = _script("curves_tables")
+    frames = {(seed, budget): pd.read_csv(study / f"uniform__gp__seed{seed}" / "dg" / f"budget_{budget:03d}"
+                                          / "per_trajectory.csv") for seed in (0, 1) for budget in (1, 2)}
+    counts = {key: int(frame["success"].sum()) for key, frame in frames.items()}
+    reached = {key: int(frame["reached"].sum()) for key, frame in frames.items()}
+    rows = [line for line in tables.seeds_table(study, "dg", "dg").splitlines() if line.startswith("| gp |")]
+    assert rows == [f"| gp | uniform | {seed} | {counts[seed, 1]} / {counts[seed, 2]} | "
+                    f"{reached[seed, 1]} / {reached[seed, 2]} |" for seed in (0, 1)]
+    assert [line for line in tables.seeds_table(study, "dg", "none").splitlines()
+            if line.startswith("| gp |")][0].endswith("| - / - |")  # no such evaluation: dashes
+    summary = tables.summary_table(study, "dg", "dg").splitlines()
+    assert summary[2].startswith("| gp | uniform | 1 | 2 | ") and len(summary) == 4
+    marked = "a\n<!-- curves: seeds -->\nold\n<!-- /curves: seeds -->\nb"
+    once = tables.replace_block(marked, "seeds", "new")
+    assert once == "a\n<!-- curves: seeds -->\nnew\n<!-- /curves: seeds -->\nb"
+    assert tables.replace_block(once, "seeds", "new") == once
+    # scripts/goal_stability.py: one row per cell with its successes, as CSV
+    out = tmp_path / "goal.csv"
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "goal_stability.py"), "--study", str(study),
+                    "--budget", "2", "--evaluation", "dg", "--out", str(out)], check=True, capture_output=True)
+    goal = pd.read_csv(out)
+    assert goal["seed"].tolist() == [0, 1] and goal["successes"].tolist() == [counts[0, 2], counts[1, 2]]
+    assert goal["max_real_eigenvalue"].notna().all() and (goal["xdot_norm_at_goal"] >= 0).all()
     assert (study / "curve.png").is_file() and (study / "curve.pdf").is_file()
 
 
