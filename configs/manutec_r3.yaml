@@ -1,10 +1,11 @@
-# The recommended Manutec r3 configuration (RESULTS.md, "Learning quality"): a deep ensemble of 5
-# MLPs trained on 30 optimal trajectories from Latin-hypercube start states in the cube x_0 +/- 0.3
-# (seeded by the run).  Over seeds 0-2 it had the best mean success (92 % of the 300 distance-group
-# starts) and reach-1e-3 with the hand-over (93 % of 200), and the smallest spread, of every
-# configuration measured with three seeds at 30 trajectories.  A run takes about 5 minutes on one
-# core; configs/manutec_r3_fast.yaml (incremental GP + the paper's strategies + DAgger, 89 % / 86 %)
-# takes 27 s.  The paper-faithful settings stay in manutec_r3_gp.yaml.
+# The recommended Manutec r3 configuration (RESULTS.md, "Learning quality"): 100 trajectories; over
+# seeds 0-2 it succeeds from 98.0 % of the 300 distance-group starts and reaches 1e-3 with the
+# hand-over from 98.8 % of the 200 previous-work starts (a few minutes per run).  The paper's exact GP
+# with incremental updates (hyperparameters kept for 5 trajectories, the Cholesky factor extended
+# by block updates), the paper's four strategies with a scrambled Halton sequence seeded by the
+# run, and a fifth, DAgger-like strategy that solves from states where the current policy's
+# rollouts from probe starts leave the box.  The paper-faithful settings stay in
+# manutec_r3_gp.yaml.
 #   torchtraj fit --config configs/manutec_r3.yaml
 #   torchtraj evaluate --policy runs/manutec_r3 --testset data/cache/testsets/distance_groups
 seed_everything: 0
@@ -19,14 +20,22 @@ solver:
   init_args:
     intervals: 50
 model:
-  class_path: approximators.DeepEnsemble
+  class_path: approximators.ExactGP
   init_args:
-    n_members: 5
-    max_epochs: 500
-    patience: 50
-strategies:
-  - class_path: torchtraj.strategies.LatinHypercubeStrategy
-    init_args: {samples: 30, half_width: 0.3}
-budget: 30
-points_per_trajectory: 40
+    lengthscale_lower: 0.5
+    kernel: rbf
+    refit_every: 5
 handover: configs/handover/manutec_r3_paper.yaml
+strategies:
+  - class_path: torchtraj.strategies.AdjointStrategy
+    init_args: {mu: 0.1}
+  - class_path: torchtraj.strategies.SensitivityStrategy
+    init_args: {mu: 0.1, grid_points: 15, delta_t: 0.05, eps: 1.0e-6}
+  - class_path: torchtraj.strategies.SimulationStrategy
+    init_args: {mu: 0.1, grid_points: 200}
+  - class_path: torchtraj.strategies.HaltonStrategy
+    init_args: {mu: 0.3, scramble: true}
+  - class_path: torchtraj.strategies.DAggerStrategy
+    init_args: {probes: 16, radius: 0.3, horizon: 1.5, lead: 0.1}
+budget: 100
+points_per_trajectory: 40

@@ -1,10 +1,6 @@
-# The fast Manutec r3 configuration (RESULTS.md, "Learning quality"; 27 s for 30 trajectories on the
-# idle 2-core machine, second best over seeds after configs/manutec_r3.yaml): the paper's exact GP
-# with incremental updates (hyperparameters kept for 5 trajectories, the Cholesky factor extended
-# by block updates), the paper's four strategies with a scrambled Halton sequence seeded by the
-# run, and a fifth, DAgger-like strategy that solves from states where the current policy's
-# rollouts from probe starts leave the box.  The paper-faithful settings stay in
-# manutec_r3_gp.yaml.
+# The fast Manutec r3 configuration: configs/manutec_r3.yaml with 30 trajectories instead of 100
+# (27 s on the idle 2-core machine; over seeds 0-2 89 % success and 86 % reach with the hand-over,
+# RESULTS.md).  The README's quick start trains it.
 #   torchtraj fit --config configs/manutec_r3_fast.yaml
 #   torchtraj evaluate --policy runs/manutec_r3_fast --testset data/cache/testsets/distance_groups
 seed_everything: 0
