@@ -111,18 +111,15 @@ def test_quickstart_chain(tmp_path):
     assert (out / "tip_path_cartesian.png").is_file()
 
 
-def test_recommended_config_is_the_ensemble_on_latin_hypercube_starts():
-    """What RESULTS.md recommends (its run is in the slow test_manutec_fit_runs)."""
-    from approximators import DeepEnsemble
-    from torchtraj.experiment import load_fit_config
-    from torchtraj.strategies import LatinHypercubeStrategy
-
-    config = load_fit_config([CONFIGS / "manutec_r3.yaml"])
-    assert isinstance(config.approximator, DeepEnsemble) and config.approximator.n_members == 5
-    (strategy,) = config.settings["strategies"]
-    assert isinstance(strategy, LatinHypercubeStrategy) and strategy.half_width == 0.3
-    assert config.settings["budget"] == 30 and config.settings["points_per_trajectory"] == 40
-    assert config.run["run_dir"] == "runs/manutec_r3"
+def test_recommended_config_is_the_fast_one_with_100_trajectories():
+    """RESULTS.md's recommendation: manutec_r3.yaml is manutec_r3_fast.yaml (run by the quick-start
+    chain above) with budget 100 and its own run directory, nothing else (its run is slow)."""
+    recommended = yaml.safe_load((CONFIGS / "manutec_r3.yaml").read_text())
+    fast = yaml.safe_load((CONFIGS / "manutec_r3_fast.yaml").read_text())
+    assert recommended.pop("budget") == 100 and fast.pop("budget") == 30
+    assert recommended.pop("run") == {"run_dir": "runs/manutec_r3"}
+    assert fast.pop("run") == {"run_dir": "runs/manutec_r3_fast"}
+    assert recommended == fast
 
 
 @pytest.mark.slow
