@@ -1,11 +1,9 @@
-# The recommended Manutec r3 configuration (RESULTS.md, "Learning quality"): 100 trajectories; over
-# seeds 0-2 it succeeds from 98.0 % of the 300 distance-group starts and reaches 1e-3 with the
-# hand-over from 98.8 % of the 200 previous-work starts (a few minutes per run).  The paper's exact GP
-# with incremental updates (hyperparameters kept for 5 trajectories, the Cholesky factor extended
-# by block updates), the paper's four strategies with a scrambled Halton sequence seeded by the
-# run, and a fifth, DAgger-like strategy that solves from states where the current policy's
-# rollouts from probe starts leave the box.  The paper-faithful settings stay in
-# manutec_r3_gp.yaml.
+# The recommended Manutec r3 configuration (RESULTS.md, "Learning quality"): the paper's exact GP
+# with incremental updates (hyperparameters kept for 5 trajectories, the Cholesky factor extended by
+# block updates) and the paper's four strategies with the Halton sequence scrambled by the run's
+# seed, 100 trajectories of 40 points.  Over seeds 0-2 it succeeds from 98.9 % of the 300
+# distance-group starts and reaches 1e-3 with the hand-over from 99.5 % of the 200 previous-work
+# starts (a few minutes per run).  The paper-faithful settings stay in manutec_r3_gp.yaml.
 #   torchtraj fit --config configs/manutec_r3.yaml
 #   torchtraj evaluate --policy runs/manutec_r3 --testset data/cache/testsets/distance_groups
 seed_everything: 0
@@ -35,7 +33,5 @@ strategies:
     init_args: {mu: 0.1, grid_points: 200}
   - class_path: torchtraj.strategies.HaltonStrategy
     init_args: {mu: 0.3, scramble: true}
-  - class_path: torchtraj.strategies.DAggerStrategy
-    init_args: {probes: 16, radius: 0.3, horizon: 1.5, lead: 0.1}
 budget: 100
 points_per_trajectory: 40

@@ -1,5 +1,5 @@
 # The fast Manutec r3 configuration: configs/manutec_r3.yaml with 30 trajectories instead of 100
-# (27 s on the idle 2-core machine; over seeds 0-2 89 % success and 86 % reach with the hand-over,
+# (about 20 s on this 2-core machine; over seeds 0-2 88 % success and 85 % reach with the hand-over,
 # RESULTS.md).  The README's quick start trains it.
 #   torchtraj fit --config configs/manutec_r3_fast.yaml
 #   torchtraj evaluate --policy runs/manutec_r3_fast --testset data/cache/testsets/distance_groups
@@ -30,7 +30,5 @@ strategies:
     init_args: {mu: 0.1, grid_points: 200}
   - class_path: torchtraj.strategies.HaltonStrategy
     init_args: {mu: 0.3, scramble: true}
-  - class_path: torchtraj.strategies.DAggerStrategy
-    init_args: {probes: 16, radius: 0.3, horizon: 1.5, lead: 0.1}
 budget: 30
 points_per_trajectory: 40

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: install into .venv, then build a 60-start Manutec r3 test set (10 per distance
 # group), train the fast configuration configs/manutec_r3_fast.yaml (incremental exact GP, the
-# paper's four strategies plus DAgger, 30 trajectories, 27 s) into runs/quickstart, evaluate it in closed
+# paper's four strategies with a seeded Halton sequence, 30 trajectories) into runs/quickstart, evaluate it in closed
 # loop on the 60 starts and print a short summary.  Results: runs/quickstart/evaluation.
 # Set TORCHTRAJ_SKIP_INSTALL=1 to use an environment that is already installed (TORCHTRAJ_BIN:
 # the directory of its `torchtraj`, default .venv/bin).

@@ -86,11 +86,11 @@ def test_quickstart_chain(tmp_path):
     log = fit(run, CONFIGS / "manutec_r3_fast.yaml")
     resolved = check_run(run, log)
     assert resolved["system"]["class_path"] == "torchtraj.systems.ManutecR3"
-    # the fast settings: incremental GP, the paper's four strategies (seeded Halton) and DAgger
+    # the fast settings: incremental GP, the paper's four strategies (seeded Halton)
     assert resolved["model"]["class_path"] == "approximators.ExactGP"
     assert resolved["model"]["init_args"]["refit_every"] == 5
     assert [s["class_path"].rsplit(".", 1)[1] for s in resolved["strategies"]] == [
-        "AdjointStrategy", "SensitivityStrategy", "SimulationStrategy", "HaltonStrategy", "DAggerStrategy"]
+        "AdjointStrategy", "SensitivityStrategy", "SimulationStrategy", "HaltonStrategy"]
     assert resolved["strategies"][3]["init_args"]["scramble"] is True
     assert Approximator.load(run / "approximator.pt").refit_every == 5
     out = tmp_path / "evaluation"
