@@ -95,17 +95,18 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
                 s = part[part["scenario"] == scenario]
                 if s.empty:
                     continue
-                seeds = int(s["seeds"].min())
+                low, high = int(s["seeds"].min()), int(s["seeds"].max())
+                seeds = str(low) if low == high else f"{low}-{high}"
                 ax.plot(s["budget"], s["median"], marker="o", ms=3, lw=1.2, color=colours[scenario],
-                        label=f"{scenario} ({seeds} seed{'s' if seeds != 1 else ''})")
+                        label=f"{scenario} ({seeds} seed{'s' if high != 1 else ''})")
                 ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
             ax.set_title(approximator)
             ax.set_xlabel("trajectories in the training set")
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.set_ylim(0, 100)
             ax.grid(alpha=0.3)
+            ax.legend(loc="lower right", frameon=False, fontsize="x-small")  # each panel its own seeds
         axes[0, 0].set_ylabel(CURVE_METRICS[metric])
-        axes[0, -1].legend(loc="lower right", frameon=False)
         if title:
             fig.suptitle(title)
         return save_figure(fig, path)

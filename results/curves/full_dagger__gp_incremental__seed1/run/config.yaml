@@ -1,5 +1,5 @@
 seed_everything: 1
-trainer:
+run:
   run_dir: /work/main/results/curves/full_dagger__gp_incremental__seed1/run
 model:
   class_path: approximators.ExactGP
@@ -76,9 +76,10 @@ strategies:
     seed: null
     name: dagger
 data_filter: null
-budget: 30
+budget: 100
 points_per_trajectory: 40
 point_spacing: uniform
 max_failures: null
 simulation: null
 handover: configs/handover/manutec_r3_paper.yaml
+validation: null

@@ -1,0 +1,50 @@
+seed_everything: 2
+run:
+  run_dir: /work/main/results/curves/halton__ensemble__seed2/run
+model:
+  class_path: approximators.DeepEnsemble
+  init_args:
+    n_members: 5
+    width: 64
+    depth: 3
+    activation: silu
+    lr: 0.001
+    weight_decay: 1.0e-06
+    batch_size: 256
+    max_epochs: 500
+    patience: 50
+    val_fraction: 0.1
+    warm_start: false
+    progress: false
+    accelerator: auto
+    num_threads: 1
+    data_filter: null
+    seed: 2
+    dtype: float64
+system:
+  class_path: torchtraj.systems.ManutecR3
+  init_args:
+    load_mass: 0.0
+problem: null
+solver:
+  class_path: torchtraj.learning.HermiteSimpson
+  init_args:
+    intervals: 50
+    ipopt_options: null
+strategies:
+- class_path: torchtraj.strategies.HaltonStrategy
+  init_args:
+    mu: 0.3
+    start_index: 1
+    nu_max: 0.7
+    scramble: true
+    seed: null
+    name: halton
+data_filter: null
+budget: 30
+points_per_trajectory: 40
+point_spacing: uniform
+max_failures: null
+simulation: null
+handover: configs/handover/manutec_r3_paper.yaml
+validation: null
