@@ -1,6 +1,6 @@
 seed_everything: 0
 run:
-  run_dir: /work/main/results/curves/latin_hypercube__gp_incremental__seed0/run
+  run_dir: results/curves/latin_hypercube__gp_incremental__seed0/run
 model:
   class_path: approximators.ExactGP
   init_args:
@@ -41,7 +41,7 @@ strategies:
     nu_max: 0.7
     name: latin_hypercube
 data_filter: null
-budget: 30
+budget: 100
 points_per_trajectory: 40
 point_spacing: uniform
 max_failures: null

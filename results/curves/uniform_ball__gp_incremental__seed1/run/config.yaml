@@ -1,6 +1,6 @@
 seed_everything: 1
 run:
-  run_dir: /work/main/results/curves/uniform_ball__gp_incremental__seed1/run
+  run_dir: results/curves/uniform_ball__gp_incremental__seed1/run
 model:
   class_path: approximators.ExactGP
   init_args:
@@ -40,7 +40,7 @@ strategies:
     nu_max: 0.7
     name: uniform_ball
 data_filter: null
-budget: 30
+budget: 100
 points_per_trajectory: 40
 point_spacing: uniform
 max_failures: null
