@@ -18,9 +18,9 @@ Needs the ``bench`` extra (``pip install -e .[bench]``: torchdiffeq) for the bas
    rtol 1e-8, atol 1e-9, from the paper's distance groups around ``x_0``: target <= 5 s.
 5. The same batch and policy through ``torchdiffeq.odeint`` (dopri5, same tolerances; one step size
    for the whole batch and its RMS norm over the batch): target ours / torchdiffeq <= 1.
-6. With ``--loop``: the 30-trajectory learning runs of the fast configuration
-   (``configs/manutec_r3_fast.yaml``) and the recommended one (``configs/manutec_r3.yaml``, a deep
-   ensemble: minutes): target <= 30 s on the idle machine.
+6. With ``--loop``: the 30-trajectory learning run of the fast configuration
+   (``configs/manutec_r3_fast.yaml``): target <= 30 s on the idle machine; and, as a figure only, the
+   recommended configuration's 100-trajectory run (``configs/manutec_r3.yaml``: minutes).
 """
 
 from __future__ import annotations
@@ -192,11 +192,13 @@ def main() -> None:
         print(f"   torchdiffeq {t_diffeq:.2f} s; max |x_final - ours| over rows that ran to the horizon {err:.1e}")
         results.append(("simulator / torchdiffeq dopri5", f"{t_ours / t_diffeq:.2f}", "<= 1", t_ours <= t_diffeq))
     if args.loop:
-        print("6. 30-trajectory Manutec r3 learning runs (bench/loop.py, own process):")
-        for config in ("configs/manutec_r3_fast.yaml", "configs/manutec_r3.yaml"):
-            print(f"   {config}:")
-            wall = loop_target(config)
-            results.append((f"30-trajectory run, {Path(config).stem} [s]", f"{wall:.1f}", "<= 30 (idle)", wall <= 30))
+        print("6. Manutec r3 learning runs (bench/loop.py, own process):")
+        print("   configs/manutec_r3_fast.yaml (30 trajectories):")
+        wall = loop_target("configs/manutec_r3_fast.yaml")
+        results.append(("30-trajectory run, manutec_r3_fast [s]", f"{wall:.1f}", "<= 30 (idle)", wall <= 30))
+        print("   configs/manutec_r3.yaml (100 trajectories):")
+        wall = loop_target("configs/manutec_r3.yaml")
+        results.append(("100-trajectory run, manutec_r3 [s]", f"{wall:.1f}", "-", None))
     print()
     print(f"{'target':<52}{'figure':>18}{'goal':>20}  met")
     for name, figure, goal, met in results:
