@@ -122,6 +122,11 @@ class Scheme:
         return f"{type(self).__name__}(degree={self.degree})"
 
 
+def _point_terms(X, U, dynamics, lagrange) -> tuple[list, list]:
+    """The dynamics ``F`` and the Lagrange integrand ``L`` at every grid point (lists of length ``T``)."""
+    return [dynamics(x, u) for x, u in zip(X, U)], [lagrange(x, u) for x, u in zip(X, U)]
+
+
 class TrapezoidalScheme(Scheme):
     """Trapezoidal collocation: grid = nodes; controls piecewise linear, states piecewise quadratic."""
 
@@ -132,9 +137,7 @@ class TrapezoidalScheme(Scheme):
         return 1
 
     def transcribe(self, b, X, U, dynamics, lagrange, h, N):
-        T = len(X)
-        F = [dynamics(X[i], U[i]) for i in range(T)]
-        L = [lagrange(X[i], U[i]) for i in range(T)]
+        F, L = _point_terms(X, U, dynamics, lagrange)
         running = ca.SX(0)
         defects = []
         for k in range(N):
@@ -162,9 +165,7 @@ class HermiteSimpsonScheme(Scheme):
         return 2
 
     def transcribe(self, b, X, U, dynamics, lagrange, h, N):
-        T = len(X)
-        F = [dynamics(X[i], U[i]) for i in range(T)]
-        L = [lagrange(X[i], U[i]) for i in range(T)]
+        F, L = _point_terms(X, U, dynamics, lagrange)
         running = ca.SX(0)
         defects = []
         for k in range(N):
