@@ -90,3 +90,38 @@ def test_summary_per_distance_group():
     assert g["events"] == {"horizon": 2, "left_box": 1}
     assert s["groups"]["d0.1"]["final_distance"]["n"] == 1  # NaN ignored
     assert "end_time" not in g  # absent columns are skipped
+
+
+def test_time_to_reach_edge_cases():
+    t = np.array([0.0, 1.0, 2.0])
+    # touching the ball exactly at one sample counts as reaching it (d <= tol), without interpolation
+    touch = np.array([[1.0, 0.0], [0.25, 0.0], [0.5, 0.0]])
+    assert M.time_to_reach(t, touch, [0.0, 0.0], tol=0.25) == 1.0
+    # a NaN sample (a run that had stopped) before the first hit: the hit's own time, no interpolation
+    after_nan = np.array([[np.nan, np.nan], [0.1, 0.0], [0.05, 0.0]])
+    assert M.time_to_reach(t, after_nan, [0.0, 0.0], tol=0.25) == 1.0
+    # linear interpolation between the samples around the crossing: d = 1.0 at t = 1, 0.0 at t = 2
+    cross = np.array([[2.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+    assert M.time_to_reach(t, cross, [0.0, 0.0], tol=0.25) == pytest.approx(1.75, abs=1e-15)
+    # a column of samples is flattened the same way for t and for the integrand of the cost
+    assert M.trapezoid_cost(t[:, None], (3.0 * t + 1.0)[:, None]) == pytest.approx(8.0, rel=1e-14)
+    with pytest.raises(ShapeError):
+        M.trapezoid_cost(t, t[:2])
+
+
+def test_box_exit_names_the_component_furthest_outside_and_its_ratio():
+    lower, upper = np.array([-1.0, -2.0, 0.0]), np.array([1.0, 2.0, 4.0])  # centres 0, 0, 2; half 1, 2, 2
+    # ratios |x - c| / half: 0.5, 1.05, 0.25
+    assert M.box_exit([0.5, -2.1, 2.5], lower, upper) == ("x1", pytest.approx(1.05, rel=1e-14))
+    assert M.box_exit([0.5, -2.1, 2.5], lower, upper, names=["a", "b", "c"]) == ("b", pytest.approx(1.05))
+    # names of the wrong length fall back to x<j>; a (1, n) row is the same state as an (n,) one
+    assert M.box_exit([[0.5, -2.1, 2.5]], lower[None], upper[None], names=["a", "b"])[0] == "x1"
+    # inside the box: the component nearest its bound (ratio below 1)
+    assert M.box_exit([0.9, 0.0, 2.0], lower, upper) == ("x0", pytest.approx(0.9))
+    # the upper side counts as the lower one, and an offset centre is used: x2 = 6.4 is 2.2 half-widths out
+    assert M.box_exit([0.0, 0.0, 6.4], lower, upper) == ("x2", pytest.approx(2.2))
+    # a component without width never counts; a non-finite one is infinitely far out
+    assert M.box_exit([0.5, 3.0, 2.0], [-1.0, 3.0, 0.0], [1.0, 3.0, 4.0]) == ("x0", pytest.approx(0.5))
+    assert M.box_exit([0.5, np.nan, 2.0], lower, upper) == ("x1", math.inf)
+    with pytest.raises(ShapeError):
+        M.box_exit([0.0, 0.0], lower, upper)

@@ -140,7 +140,7 @@ def evaluate_cases(
             left_component, left_excess = "", math.nan
             if event == "left_box":
                 left_component, left_excess = M.box_exit(x_fin, system.state_box.lower, system.state_box.upper,
-                                                         box_widening, system.state_names)
+                                                         system.state_names)
             rows.append({
                 "key": case.key, "group": case.group, "distance": case.distance,
                 "t_f_ref": float(traj.final_time), "event": event, "event_time": t_event,

@@ -18,6 +18,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from torchtraj.errors import NonFiniteError, ShapeError
 
@@ -110,7 +111,7 @@ def trapezoid_cost(t, integrand) -> float:
     f = np.asarray(integrand, dtype=np.float64).reshape(-1)
     if t.shape != f.shape:
         raise ShapeError(f"t {t.shape} and integrand {f.shape} differ in shape")
-    return float(np.trapezoid(f, t)) if hasattr(np, "trapezoid") else float(np.trapz(f, t))
+    return float(trapezoid(f, t))
 
 
 def cost_ratio(cost_sim: float, cost_ref: float) -> float:
@@ -180,13 +181,14 @@ def summarize(table, group_column: str = "group", columns: Sequence[str] = _SUMM
     return {"overall": block(table), "groups": groups}
 
 
-def box_exit(x, lower, upper, widening: float = 0.05, names: Sequence[str] | None = None) -> tuple[str, float]:
-    """Which component of ``x (n,)`` lies furthest outside the box ``[lower, upper]`` widened by
-    ``widening`` times its half-width on each side, and by how much.
+def box_exit(x, lower, upper, names: Sequence[str] | None = None) -> tuple[str, float]:
+    """Which component of ``x (n,)`` lies furthest outside the box ``[lower, upper]``, and by how much.
 
     Returns ``(name, excess)``: the component (``names[j]`` or ``"x<j>"``) with the largest
-    ``|x_j - centre_j| / half-width_j`` and that ratio (1 on the unwidened bound, ``1 + widening``
-    on the widened one).  A state inside the box gives the component nearest its bound.
+    ``|x_j - centre_j| / half-width_j`` and that ratio (1 on the bound, ``1 + w`` on the bound
+    widened by ``w`` times the half-width, as the simulator's ``box_widening``; a component with
+    a zero half-width counts 0, a non-finite one infinity).  A state inside the box gives the
+    component nearest its bound.
     """
     x, lo, hi = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, lower, upper))
     if not x.shape == lo.shape == hi.shape:
