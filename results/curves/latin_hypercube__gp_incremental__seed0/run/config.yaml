@@ -1,6 +1,6 @@
 seed_everything: 0
 run:
-  run_dir: results/curves/latin_hypercube__gp_incremental__seed0/run
+  run_dir: /work/main/results/curves/latin_hypercube__gp_incremental__seed0/run
 model:
   class_path: approximators.ExactGP
   init_args:

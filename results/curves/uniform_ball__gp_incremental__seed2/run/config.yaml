@@ -1,6 +1,6 @@
 seed_everything: 2
 run:
-  run_dir: results/curves/uniform_ball__gp_incremental__seed2/run
+  run_dir: /work/main/results/curves/uniform_ball__gp_incremental__seed2/run
 model:
   class_path: approximators.ExactGP
   init_args:
