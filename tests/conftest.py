@@ -1,4 +1,7 @@
+import json
+import math
 import os
+from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is imported (see torchtraj/__init__.py)
 
@@ -14,6 +17,17 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 torch.set_num_threads(int(os.environ.get("TORCHTRAJ_TEST_THREADS", max(1, min(2, os.cpu_count() or 1)))))
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under mutmut (``MUTANT_UNDER_TEST`` set; scripts/mutation.sh) the fastest tests run first, by the
+    durations mutmut measured (``mutmut-stats.json`` in its working directory): with ``-x`` a mutant
+    that a quick test kills then costs that test, not the slow ones collected before it."""
+    stats = Path("mutmut-stats.json")
+    if not os.environ.get("MUTANT_UNDER_TEST") or not stats.is_file():
+        return
+    duration = json.loads(stats.read_text()).get("duration_by_test", {})
+    items.sort(key=lambda item: duration.get(item.nodeid, math.inf))
 
 
 @pytest.fixture
