@@ -120,8 +120,10 @@ def test_box_exit_names_the_component_furthest_outside_and_its_ratio():
     assert M.box_exit([0.9, 0.0, 2.0], lower, upper) == ("x0", pytest.approx(0.9))
     # the upper side counts as the lower one, and an offset centre is used: x2 = 6.4 is 2.2 half-widths out
     assert M.box_exit([0.0, 0.0, 6.4], lower, upper) == ("x2", pytest.approx(2.2))
-    # a component without width never counts; a non-finite one is infinitely far out
+    # a component without width counts 0 on its value and is infinitely far out off it, as a
+    # non-finite one is
     assert M.box_exit([0.5, 3.0, 2.0], [-1.0, 3.0, 0.0], [1.0, 3.0, 4.0]) == ("x0", pytest.approx(0.5))
+    assert M.box_exit([0.5, 3.01, 2.0], [-1.0, 3.0, 0.0], [1.0, 3.0, 4.0]) == ("x1", math.inf)
     assert M.box_exit([0.5, np.nan, 2.0], lower, upper) == ("x1", math.inf)
     with pytest.raises(ShapeError):
         M.box_exit([0.0, 0.0], lower, upper)

@@ -187,14 +187,16 @@ def box_exit(x, lower, upper, names: Sequence[str] | None = None) -> tuple[str, 
     Returns ``(name, excess)``: the component (``names[j]`` or ``"x<j>"``) with the largest
     ``|x_j - centre_j| / half-width_j`` and that ratio (1 on the bound, ``1 + w`` on the bound
     widened by ``w`` times the half-width, as the simulator's ``box_widening``; a component with
-    a zero half-width counts 0, a non-finite one infinity).  A state inside the box gives the
+    a zero half-width counts 0 on its value and infinity off it, a non-finite one infinity).  A state inside the box gives the
     component nearest its bound.
     """
     x, lo, hi = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, lower, upper))
     if not x.shape == lo.shape == hi.shape:
         raise ShapeError(f"box_exit: x {x.shape}, lower {lo.shape}, upper {hi.shape} must agree")
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    ratio = np.where(half > 0, np.abs(x - centre) / np.where(half > 0, half, 1.0), 0.0)
+    off = np.abs(x - centre)
+    # a component without width (lower = upper) is outside as soon as it is off its value
+    ratio = np.where(half > 0, off / np.where(half > 0, half, 1.0), np.where(off > 0, np.inf, 0.0))
     if not np.isfinite(ratio).all():
         ratio = np.where(np.isfinite(ratio), ratio, np.inf)
     j = int(np.argmax(ratio))
