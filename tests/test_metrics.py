@@ -116,6 +116,8 @@ def test_box_exit_names_the_component_furthest_outside_and_its_ratio():
     assert M.box_exit([0.5, -2.1, 2.5], lower, upper, names=["a", "b", "c"]) == ("b", pytest.approx(1.05))
     # names of the wrong length fall back to x<j>; a (1, n) row is the same state as an (n,) one
     assert M.box_exit([[0.5, -2.1, 2.5]], lower[None], upper[None], names=["a", "b"])[0] == "x1"
+    # a narrow component (half-width 0.25) is measured in its own half-widths
+    assert M.box_exit([0.3, 0.0], [-0.25, -2.0], [0.25, 2.0]) == ("x0", pytest.approx(1.2, rel=1e-14))
     # inside the box: the component nearest its bound (ratio below 1)
     assert M.box_exit([0.9, 0.0, 2.0], lower, upper) == ("x0", pytest.approx(0.9))
     # the upper side counts as the lower one, and an offset centre is used: x2 = 6.4 is 2.2 half-widths out
