@@ -90,6 +90,18 @@ def test_summary_per_distance_group():
     assert g["events"] == {"horizon": 2, "left_box": 1}
     assert s["groups"]["d0.1"]["final_distance"]["n"] == 1  # NaN ignored
     assert "end_time" not in g  # absent columns are skipped
+    # every statistic by hand: nmse of group d0.05 is (1, 2, 3)
+    assert g["nmse"] == {"n": 3, "mean": 2.0, "median": 2.0, "q25": 1.5, "q75": 2.5, "min": 1.0, "max": 3.0}
+    assert s["groups"]["d0.1"]["success_rate"] == 0.5 and s["overall"]["success_rate"] == pytest.approx(0.6)
+    assert s["overall"]["events"] == {"horizon": 2, "left_box": 2, "reached_goal": 1}
+    # a column without a finite value, and a table without the group column
+    empty = M.summarize(table.assign(nmse=np.nan), group_column="none")
+    assert empty["groups"] == {}
+    assert M.summarize(table.iloc[:0])["overall"] | {"nmse": None, "final_distance": None} == {
+        "n": 0, "successes": 0, "reached": 0, "success_rate": None, "nmse": None, "final_distance": None,
+        "events": {}}
+    assert empty["overall"]["nmse"] == {"n": 0, "mean": None, "median": None, "q25": None, "q75": None,
+                                        "min": None, "max": None}
 
 
 def test_time_to_reach_edge_cases():
