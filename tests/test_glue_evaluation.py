@@ -127,3 +127,24 @@ def test_switch_back_hands_the_run_back_to_the_learned_policy():
     assert (modes[(t > t_exit + 1e-6)][:3] == 0).all()  # back to the learned policy after the exit
     # with the learned (stable) law in charge again the run does not blow up: it stays in the box
     assert np.isfinite(back.x[0].numpy()).all()
+
+
+def test_reference_cost_is_the_stored_lagrange_term_else_the_cost_less_its_mayer_term():
+    import dataclasses
+
+    system = DoubleIntegrator()
+    problem = dataclasses.replace(system.point_to_point(), time_weight=0.5, Q_f=np.diag([2.0, 3.0]))
+    policy = LinearFeedback(np.array([[1.0, 2.0]]), [0.0, 0.0], [0.0], control_box=system.control_box)
+    traj = reference()[0].trajectory
+    fast = dict(horizon_factor=0.25, n_grid=11, nmse_points=5, progress=False)
+    # the stored Lagrange term is used as it is (deliberately not the cost less the Mayer term here)
+    stored = dataclasses.replace(traj, cost=10.0, lagrange_cost=0.25)
+    table, _ = evaluate_cases(policy, [ReferenceCase("r", stored, "g", 0.8)], system, problem, **fast)
+    assert table["cost_ref"][0] == 0.25
+    # without it: the cost less 0.5 t_f + (x_f - x_goal)' Q_f (x_f - x_goal), x_goal = 0
+    x_f = traj.x[-1]
+    bare = dataclasses.replace(traj, cost=10.0, lagrange_cost=float("nan"))
+    table, _ = evaluate_cases(policy, [ReferenceCase("r", bare, "g", 0.8)], system, problem, **fast)
+    assert table["cost_ref"][0] == pytest.approx(10.0 - 0.5 * T_REF - 2.0 * x_f[0] ** 2 - 3.0 * x_f[1] ** 2,
+                                                 rel=1e-14)
+    assert table["cost_ratio"][0] == pytest.approx(table["cost_sim"][0] / table["cost_ref"][0], rel=1e-14)

@@ -40,7 +40,7 @@ FAILURE_EVENTS = ("left_box", "left_pi_region", "step_size_underflow", "non_fini
 
 
 def _reference_lagrange(traj: Trajectory, problem) -> float:
-    value = getattr(traj, "lagrange_cost", math.nan)
+    value = traj.lagrange_cost
     if value is not None and math.isfinite(value):
         return float(value)
     t_f = torch.tensor(traj.final_time, dtype=torch.float64)
