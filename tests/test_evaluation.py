@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -267,3 +268,33 @@ def test_failure_analysis_names_the_component_the_time_and_the_distance_of_a_box
     ok = table.set_index("key").loc["a"]
     assert ok["left_component"] == "" and math.isnan(ok["failure_time_fraction"])
     assert [f["key"] for f in failures] == ["c"] and failures[0]["left_component"] == "p"
+
+
+def test_batches_equal_one_run_and_the_row_bookkeeping():
+    system = DoubleIntegrator()
+    policy = LinearFeedback(K_DI, [0.0, 0.0], [0.0], control_box=system.control_box)
+    seen, failures = [], []
+    table, rollouts = evaluate_cases(policy, di_cases(), system, batch_size=2, keep_rollouts=3, keep_failures=1,
+                                     failures=failures, on_batch=lambda t: seen.append(len(t)), progress=False)
+    one, _ = evaluate_cases(policy, di_cases(), system, batch_size=1, progress=False)
+    assert seen == [2, 3]  # on_batch gets the table so far after every batch
+    numeric = ["event_time", "end_time", "final_distance", "nmse", "cost_sim", "cost_ref", "n_steps"]
+    pd.testing.assert_frame_equal(table[numeric], one[numeric], rtol=1e-12)
+    assert list(table["event"]) == list(one["event"]) == ["reached_goal", "reached_goal", "left_box"]
+    # the case's own data, copied into its row
+    assert list(table["group"]) == ["g1", "g1", "g2"] and list(table["distance"]) == [0.8, 0.4, 5.7]
+    assert list(table["t_f_ref"]) == [T_REF] * 3
+    assert list(table["n_steps"] > 10) == [True, True, False] and bool((table["n_rejected"] >= 0).all())
+    # keep_rollouts: the first three (all), keep_failures: only the one failure ("c")
+    assert [r["key"] for r in rollouts] == ["a", "b", "c"] and [f["key"] for f in failures] == ["c"]
+    assert failures[0]["event"] == "left_box" and failures[0]["t"][-1] == pytest.approx(table["event_time"][2])
+    assert rollouts[2]["u"].shape[1] == 1 and np.allclose(rollouts[0]["x_ref"], di_cases()[0].trajectory.x)
+    # the smallest settings allowed, and the ones below them
+    small, _ = evaluate_cases(policy, di_cases()[:1], system, n_grid=2, nmse_points=3, batch_size=1, progress=False)
+    assert small["event"][0] == "reached_goal"
+    for bad in ({"n_grid": 1}, {"nmse_points": 2}, {"batch_size": 0}):
+        with pytest.raises(ConfigError, match="n_grid >= 2"):
+            evaluate_cases(policy, di_cases()[:1], system, progress=False, **bad)
+    free_goal = dataclasses.replace(system.point_to_point(), x_goal=np.array([0.0, np.nan]))
+    with pytest.raises(ConfigError, match="fully specified goal"):
+        evaluate_cases(policy, di_cases()[:1], system, free_goal, progress=False)
