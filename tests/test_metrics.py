@@ -94,6 +94,8 @@ def test_summary_per_distance_group():
     assert g["nmse"] == {"n": 3, "mean": 2.0, "median": 2.0, "q25": 1.5, "q75": 2.5, "min": 1.0, "max": 3.0}
     assert s["groups"]["d0.1"]["success_rate"] == 0.5 and s["overall"]["success_rate"] == pytest.approx(0.6)
     assert s["overall"]["events"] == {"horizon": 2, "left_box": 2, "reached_goal": 1}
+    # groups are listed sorted, whatever order the table has them in
+    assert list(M.summarize(table.iloc[::-1])["groups"]) == ["d0.05", "d0.1"]
     # a column without a finite value, and a table without the group column
     empty = M.summarize(table.assign(nmse=np.nan), group_column="none")
     assert empty["groups"] == {}
