@@ -207,3 +207,22 @@ def test_scan_cells_reads_cell_directories(tmp_path):
         {"name": "full__gp__seed0", "scenario": "full", "approximator": "gp", "seed": 0},
         {"name": "uniform_ball__ensemble__seed12", "scenario": "uniform_ball", "approximator": "ensemble",
          "seed": 12}]
+
+
+def test_learning_curve_figure_draws_median_and_range_per_scenario(tmp_path, saved_figures):  # noqa: F811
+    from torchtraj.study.curves import plot_learning_curves
+
+    rows = [("ensemble", "full", seed, k, 10.0 * k + seed) for seed in (0, 1, 2) for k in (10, 30)]
+    rows += [("gp", "halton", seed, k, 50.0 + seed) for seed in (0, 1) for k in (10, 20, 60)]
+    table = pd.DataFrame(rows, columns=["approximator", "scenario", "seed", "budget", "success"])
+    plot_learning_curves(table, tmp_path / "curves.png", "success")
+    ens, gp = saved_figures["curves.png"].axes
+    assert (ens.get_title(), gp.get_title()) == ("ensemble", "gp")
+    assert list(ens.get_xticks()) == [10, 30] and list(gp.get_xticks()) == [10, 20, 60]  # the budgets
+    (line,) = ens.get_lines()
+    assert list(line.get_xdata()) == [10, 30] and list(line.get_ydata()) == [101.0, 301.0]  # medians
+    assert [t.get_text() for t in ens.get_legend().get_texts()] == ["full (3 seeds)"]
+    assert [t.get_text() for t in gp.get_legend().get_texts()] == ["halton (2 seeds)"]
+    band = ens.collections[0].get_paths()[0].vertices[:, 1]
+    assert band.min() == 100.0 and band.max() == 302.0  # min to max over seeds
+    assert ens.get_ylim() == (0.0, 100.0) and ens.get_ylabel().startswith("success")

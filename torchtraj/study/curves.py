@@ -75,7 +75,6 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
     scenario (median over seeds, the band spans min to max over seeds).  PNG and PDF."""
     import matplotlib
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
 
     from torchtraj.evaluation.plots import ONE_COLUMN, TWO_COLUMN, paper_style, save_figure
 
@@ -102,10 +101,10 @@ def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "s
                 ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
             ax.set_title(approximator)
             ax.set_xlabel("trajectories in the training set")
-            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.set_xticks(sorted(int(k) for k in part["budget"].unique()))  # the budgets evaluated
             ax.set_ylim(0, 100)
             ax.grid(alpha=0.3)
-            ax.legend(loc="lower right", frameon=False, fontsize="x-small")  # each panel its own seeds
+            ax.legend(loc="best", frameon=False, fontsize="x-small")  # each panel its own seeds
         axes[0, 0].set_ylabel(CURVE_METRICS[metric])
         if title:
             fig.suptitle(title)
