@@ -17,6 +17,7 @@ from scipy.optimize import brentq
 
 from tests.figures import bar_heights, box_count, saved_figures, tick_labels  # noqa: F401 (fixture)
 from torchtraj.errors import ConfigError, StoreError
+from torchtraj.evaluation import metrics as M
 from torchtraj.evaluation import ReferenceCase, compare_runs, evaluate, evaluate_cases, load_testset, resolve_policy
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.ocp.trajectory import Trajectory
@@ -296,5 +297,47 @@ def test_batches_equal_one_run_and_the_row_bookkeeping():
         with pytest.raises(ConfigError, match="n_grid >= 2"):
             evaluate_cases(policy, di_cases()[:1], system, progress=False, **bad)
     free_goal = dataclasses.replace(system.point_to_point(), x_goal=np.array([0.0, np.nan]))
-    with pytest.raises(ConfigError, match="fully specified goal"):
+    with pytest.raises(ConfigError, match="^evaluation needs a fully specified goal"):
         evaluate_cases(policy, di_cases()[:1], system, free_goal, progress=False)
+
+
+def test_defaults_horizons_grids_and_the_state_held_after_an_early_event():
+    """The defaults the loop's validation relies on (horizon 3 t_f,ref, or 10 s with the hand-over;
+    1001 output points; NMSE on 100 points) and eq. 15 after an early box exit (state held)."""
+    system = DoubleIntegrator()
+    still = LinearFeedback(np.zeros((1, 2)), [0.0, 0.0], [0.0], control_box=system.control_box)  # u = 0
+    case = di_cases()[:1]  # from (0.8, 0): with u = 0 the state never moves
+    failures = []
+    table, rollouts = evaluate_cases(still, case, system, keep_rollouts=1, failures=failures, progress=False)
+    assert table["event"][0] == "horizon" and table["event_time"][0] == pytest.approx(3 * T_REF, rel=1e-12)
+    assert len(rollouts[0]["t"]) == 1001 + 1 and failures == []  # the grid, then the event point
+    table, _ = evaluate_cases(still, case, system, handover=True, progress=False)
+    assert table["event_time"][0] == pytest.approx(10.0, rel=1e-12)
+    table, _ = evaluate_cases(still, case, system, handover=True, handover_horizon=0.05, method="rk4",
+                              progress=False)
+    assert table["n_steps"][0] == 50  # rk4's default step of 1e-3 s
+    # another closed loop than the reference's, u = -(p + 3 v): eq. 15 on 100 points over [0, t_f,ref]
+    slow = LinearFeedback(np.array([[1.0, 3.0]]), [0.0, 0.0], [0.0], control_box=system.control_box)
+    table, _ = evaluate_cases(slow, case, system, progress=False)
+    grid = np.linspace(0.0, T_REF, 100)
+    A = np.array([[0.0, 1.0], [-1.0, -3.0]])
+    x_sim = np.stack([scipy.linalg.expm(A * s) @ [0.8, 0.0] for s in grid])
+    x_ref = np.stack([flow(np.array([0.8, 0.0]), s) for s in grid])
+    assert table["nmse"][0] == pytest.approx(M.nmse(x_sim, x_ref), rel=1e-6)
+    # an early box exit: after the event the state is held at its last value on the common grid
+    table, rollouts = evaluate_cases(slow, di_cases()[2:], system, keep_rollouts=1, progress=False)
+    t_exit = table["event_time"][0]
+    assert table["event"][0] == "left_box" and 0.1 < t_exit < T_REF
+    # the same simulation (the evaluation's output grid: 1001 points over 3 t_f,ref and the 100 common ones)
+    both = np.concatenate([np.linspace(0.0, 3 * T_REF, 1001), grid])
+    order = np.argsort(both, kind="stable")
+    res = simulate(system, slow, torch.tensor([[4.9, 2.9]], dtype=torch.float64), torch.tensor([3 * T_REF]),
+                   torch.tensor(both[order][None]),
+                   box_widening=0.05, rtol=1e-8, atol=1e-9, goal=np.zeros(2), reach_tol=1e-3, stop_at_goal=True,
+                   running_cost=system.point_to_point().running_cost)  # the evaluation's settings
+    held = res.x[0].numpy()[np.argsort(order, kind="stable")][1001:]
+    last = int(np.nonzero(np.isfinite(held).all(-1))[0][-1])
+    assert 0 < last < 99
+    held[last + 1:] = held[last]
+    x_ref = di_cases()[2].trajectory.state_at(grid)
+    assert table["nmse"][0] == pytest.approx(M.nmse(held, x_ref), rel=1e-9)

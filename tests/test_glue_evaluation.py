@@ -143,8 +143,9 @@ def test_reference_cost_is_the_stored_lagrange_term_else_the_cost_less_its_mayer
     assert table["cost_ref"][0] == 0.25
     # without it: the cost less 0.5 t_f + (x_f - x_goal)' Q_f (x_f - x_goal), x_goal = 0
     x_f = traj.x[-1]
-    bare = dataclasses.replace(traj, cost=10.0, lagrange_cost=float("nan"))
+    # (a final time of 4.1, which float32 would round, keeps the Mayer term in float64)
+    bare = dataclasses.replace(traj, cost=10.0, lagrange_cost=float("nan"), final_time=4.1)
     table, _ = evaluate_cases(policy, [ReferenceCase("r", bare, "g", 0.8)], system, problem, **fast)
-    assert table["cost_ref"][0] == pytest.approx(10.0 - 0.5 * T_REF - 2.0 * x_f[0] ** 2 - 3.0 * x_f[1] ** 2,
-                                                 rel=1e-14)
+    assert table["cost_ref"][0] == pytest.approx(10.0 - 0.5 * 4.1 - 2.0 * x_f[0] ** 2 - 3.0 * x_f[1] ** 2,
+                                                 rel=1e-15)
     assert table["cost_ratio"][0] == pytest.approx(table["cost_sim"][0] / table["cost_ref"][0], rel=1e-14)
