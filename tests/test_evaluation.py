@@ -294,7 +294,7 @@ def test_batches_equal_one_run_and_the_row_bookkeeping():
     small, _ = evaluate_cases(policy, di_cases()[:1], system, n_grid=2, nmse_points=3, batch_size=1, progress=False)
     assert small["event"][0] == "reached_goal"
     for bad in ({"n_grid": 1}, {"nmse_points": 2}, {"batch_size": 0}):
-        with pytest.raises(ConfigError, match="n_grid >= 2"):
+        with pytest.raises(ConfigError, match="^need n_grid >= 2"):
             evaluate_cases(policy, di_cases()[:1], system, progress=False, **bad)
     free_goal = dataclasses.replace(system.point_to_point(), x_goal=np.array([0.0, np.nan]))
     with pytest.raises(ConfigError, match="^evaluation needs a fully specified goal"):
@@ -311,8 +311,9 @@ def test_defaults_horizons_grids_and_the_state_held_after_an_early_event():
     table, rollouts = evaluate_cases(still, case, system, keep_rollouts=1, failures=failures, progress=False)
     assert table["event"][0] == "horizon" and table["event_time"][0] == pytest.approx(3 * T_REF, rel=1e-12)
     assert len(rollouts[0]["t"]) == 1001 + 1 and failures == []  # the grid, then the event point
-    table, _ = evaluate_cases(still, case, system, handover=True, progress=False)
-    assert table["event_time"][0] == pytest.approx(10.0, rel=1e-12)
+    np.testing.assert_allclose(rollouts[0]["t"][:-1], np.linspace(0.0, 3 * T_REF, 1001), rtol=0, atol=1e-12)
+    table, kept = evaluate_cases(still, case, system, handover=True, progress=False)
+    assert table["event_time"][0] == pytest.approx(10.0, rel=1e-12) and kept == []  # no rollouts by default
     table, _ = evaluate_cases(still, case, system, handover=True, handover_horizon=0.05, method="rk4",
                               progress=False)
     assert table["n_steps"][0] == 50  # rk4's default step of 1e-3 s
