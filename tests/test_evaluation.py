@@ -342,3 +342,46 @@ def test_defaults_horizons_grids_and_the_state_held_after_an_early_event():
     held[last + 1:] = held[last]
     x_ref = di_cases()[2].trajectory.state_at(grid)
     assert table["nmse"][0] == pytest.approx(M.nmse(held, x_ref), rel=1e-9)
+
+
+def _line_case(t_f: float) -> ReferenceCase:
+    """A reference moving at v = 1.5 from p = -1 (u = 0) for ``t_f`` seconds."""
+    t = np.linspace(0.0, t_f, 201)
+    x = np.stack([-1.0 + 1.5 * t, np.full_like(t, 1.5)], -1)
+    traj = Trajectory(t=t, x=x, u=np.zeros((201, 1)), costate=np.zeros_like(x), x_start=x[0], final_time=t_f,
+                      cost=t_f, success=True, status="by hand", lagrange_cost=0.0)
+    return ReferenceCase("line", traj, "g", 1.0)
+
+
+def test_closest_approach_between_step_ends_thresholds_and_the_goal_offset():
+    system = DoubleIntegrator()
+    still = LinearFeedback(np.zeros((1, 2)), [0.0, 0.0], [0.0], control_box=system.control_box)  # u = 0
+    moving_goal = dataclasses.replace(system.point_to_point(), x_goal=np.array([0.0, 1.5]))
+    # u = 0 from (-1, 1.5): the state passes the goal (0, 1.5) at t = 2/3 inside one long, exact
+    # Dormand-Prince step; the output grid (every 1 ms) sees it within 0.01, so the run reached the
+    # goal ball of 0.01 although no step end (no event) did
+    table, _ = evaluate_cases(still, [_line_case(1.0)], system, moving_goal, reach_tol=0.01, n_grid=3001,
+                              progress=False)
+    row = table.iloc[0]
+    assert row["event"] == "horizon" and row["final_distance"] < 1.5e-3 and row["end_time"] == pytest.approx(2 / 3, abs=1e-3)
+    assert bool(row["reached"]) and bool(row["success"])
+    # the same run leaving the box at p = 5.25 (t = 6.25 / 1.5): the failure's distance is to the goal
+    table, _ = evaluate_cases(still, [_line_case(3.0)], system, moving_goal, progress=False)
+    row = table.iloc[0]
+    assert row["event"] == "left_box" and row["event_time"] == pytest.approx(6.25 / 1.5, abs=1e-6)
+    assert row["failure_distance"] == pytest.approx(5.25, abs=1e-6) and row["left_component"] == "p"
+    assert not row["success"] and not row["reached"]
+    # c_succ and reach_tol are the evaluation's, not the defaults: a start 0.8 from the goal that never moves
+    table, _ = evaluate_cases(still, di_cases()[:1], system, c_succ=1.0, progress=False)
+    assert bool(table["success"][0]) and math.isnan(table["failure_distance"][0])
+    policy = LinearFeedback(K_DI, [0.0, 0.0], [0.0], control_box=system.control_box)
+    table, _ = evaluate_cases(policy, di_cases()[:1], system, reach_tol=0.25, progress=False)
+    x0 = np.array([0.8, 0.0])
+    t_hit = brentq(lambda t: np.linalg.norm(flow(x0, t)) - 0.25, 0.1, T_REF)
+    assert table["event"][0] == "reached_goal" and table["event_time"][0] == pytest.approx(t_hit, abs=1e-7)
+    cost = quad(lambda s: 0.1 * (K_DI @ flow(x0, s))[0] ** 2, 0.0, t_hit, epsabs=1e-13)[0]
+    assert table["cost_sim"][0] == pytest.approx(cost, rel=1e-7)  # the running cost up to the event point
+    # rk4's step size is the evaluation's
+    table, _ = evaluate_cases(still, di_cases()[:1], system, handover=True, handover_horizon=0.05, method="rk4",
+                              step_size=0.01, progress=False)
+    assert table["n_steps"][0] == 5
