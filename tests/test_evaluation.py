@@ -326,9 +326,11 @@ def test_defaults_horizons_grids_and_the_state_held_after_an_early_event():
     x_ref = np.stack([flow(np.array([0.8, 0.0]), s) for s in grid])
     assert table["nmse"][0] == pytest.approx(M.nmse(x_sim, x_ref), rel=1e-6)
     # an early box exit: after the event the state is held at its last value on the common grid
-    table, rollouts = evaluate_cases(slow, di_cases()[2:], system, keep_rollouts=1, progress=False)
+    dropped = []
+    table, rollouts = evaluate_cases(slow, di_cases()[2:], system, keep_rollouts=1, failures=dropped, progress=False)
     t_exit = table["event_time"][0]
     assert table["event"][0] == "left_box" and 0.1 < t_exit < T_REF
+    assert dropped == []  # failures are kept only on request (keep_failures)
     # the same simulation (the evaluation's output grid: 1001 points over 3 t_f,ref and the 100 common ones)
     both = np.concatenate([np.linspace(0.0, 3 * T_REF, 1001), grid])
     order = np.argsort(both, kind="stable")
