@@ -367,12 +367,18 @@ def test_closest_approach_between_step_ends_thresholds_and_the_goal_offset():
     row = table.iloc[0]
     assert row["event"] == "horizon" and row["final_distance"] < 1.5e-3 and row["end_time"] == pytest.approx(2 / 3, abs=1e-3)
     assert bool(row["reached"]) and bool(row["success"])
+    # a coarser grid (452 points) whose closest point is 0.0022 away: inside 0.01, outside the default 1e-3
+    table, _ = evaluate_cases(still, [_line_case(1.0)], system, moving_goal, reach_tol=0.01, n_grid=452,
+                              progress=False)
+    assert 1e-3 < table["final_distance"][0] < 0.01 and bool(table["reached"][0])
     # the same run leaving the box at p = 5.25 (t = 6.25 / 1.5): the failure's distance is to the goal
     table, _ = evaluate_cases(still, [_line_case(3.0)], system, moving_goal, progress=False)
     row = table.iloc[0]
     assert row["event"] == "left_box" and row["event_time"] == pytest.approx(6.25 / 1.5, abs=1e-6)
     assert row["failure_distance"] == pytest.approx(5.25, abs=1e-6) and row["left_component"] == "p"
     assert not row["success"] and not row["reached"]
+    table, _ = evaluate_cases(still, [_line_case(3.0)], system, moving_goal, box_widening=0.0, progress=False)
+    assert table["event_time"][0] == pytest.approx(6.0 / 1.5, abs=1e-6)  # the unwidened box: p = 5
     # c_succ and reach_tol are the evaluation's, not the defaults: a start 0.8 from the goal that never moves
     table, _ = evaluate_cases(still, di_cases()[:1], system, c_succ=1.0, progress=False)
     assert bool(table["success"][0]) and math.isnan(table["failure_distance"][0])
