@@ -17,8 +17,8 @@ from scipy.optimize import brentq
 
 from tests.figures import bar_heights, box_count, saved_figures, tick_labels  # noqa: F401 (fixture)
 from torchtraj.errors import ConfigError, StoreError
-from torchtraj.evaluation import metrics as M
 from torchtraj.evaluation import ReferenceCase, compare_runs, evaluate, evaluate_cases, load_testset, resolve_policy
+from torchtraj.evaluation import metrics as M
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.simulation import Handover, LearnedPolicy, LinearFeedback, SwitchedPolicy, simulate
@@ -365,7 +365,8 @@ def test_closest_approach_between_step_ends_thresholds_and_the_goal_offset():
     table, _ = evaluate_cases(still, [_line_case(1.0)], system, moving_goal, reach_tol=0.01, n_grid=3001,
                               progress=False)
     row = table.iloc[0]
-    assert row["event"] == "horizon" and row["final_distance"] < 1.5e-3 and row["end_time"] == pytest.approx(2 / 3, abs=1e-3)
+    assert row["event"] == "horizon" and row["final_distance"] < 1.5e-3
+    assert row["end_time"] == pytest.approx(2 / 3, abs=1e-3)
     assert bool(row["reached"]) and bool(row["success"])
     # a coarser grid (452 points) whose closest point is 0.0022 away: inside 0.01, outside the default 1e-3
     table, _ = evaluate_cases(still, [_line_case(1.0)], system, moving_goal, reach_tol=0.01, n_grid=452,

@@ -187,8 +187,8 @@ def box_exit(x, lower, upper, names: Sequence[str] | None = None) -> tuple[str, 
     Returns ``(name, excess)``: the component (``names[j]`` or ``"x<j>"``) with the largest
     ``|x_j - centre_j| / half-width_j`` and that ratio (1 on the bound, ``1 + w`` on the bound
     widened by ``w`` times the half-width, as the simulator's ``box_widening``; a component with
-    a zero half-width counts 0 on its value and infinity off it, a non-finite one infinity).  A state inside the box gives the
-    component nearest its bound.
+    a zero half-width counts 0 on its value and infinity off it, a non-finite one infinity).  A state
+    inside the box gives the component nearest its bound.
     """
     x, lo, hi = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, lower, upper))
     if not x.shape == lo.shape == hi.shape:
