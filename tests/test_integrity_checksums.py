@@ -133,3 +133,50 @@ def test_a_file_without_its_entry_is_rebuilt_exactly_when_intact_and_refused_oth
     _flip(traj / "attempt_0001.npz", 1, n=64)
     with pytest.raises(StoreError, match=r"attempt_0001\.npz.*no entry"):
         TrajectoryStore(traj)
+
+
+def test_a_run_without_its_per_attempt_approximators_continues_exactly_once_told_to(run, tmp_path):
+    """results/ keeps checkpoint.pt and approximator.pt, not approximators/: ``forget_history`` (and
+    the ``forget_history`` subcommand) lets such a copy continue, with the same data and policy as
+    the untouched run continued to the same budget."""
+    from torchtraj.cli import main
+    from torchtraj.learning import RunDirectory
+
+    untouched = tmp_path / "untouched"
+    shutil.copytree(run, untouched)
+    shutil.rmtree(run / "approximators")
+    with pytest.raises(StoreError, match=r"attempt_0000\.pt is missing.*forget_history"):
+        tiny_loop(run, budget=BUDGET + 1).run()
+    main(["forget_history", "--run_dir", str(run)])
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert sorted(state["files"]) == ["approximator.pt"]
+    assert state["forgotten"] == ["approximators/attempt_0000.pt", "approximators/attempt_0001.pt"]
+    assert RunDirectory(run).forget_history() == []  # nothing more to forget: the checkpoint is unchanged
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["sha256"] == state["sha256"]
+    with pytest.raises(StoreError, match=r"no approximator saved for attempt 1"):
+        torchtraj.load_policy(run, attempt=1)
+
+    continued, reference = tiny_loop(run, budget=BUDGET + 1).run(), tiny_loop(untouched, budget=BUDGET + 1).run()
+    assert continued.successes == reference.successes == BUDGET + 1
+    a, b = TrajectoryStore(run / "trajectories"), TrajectoryStore(untouched / "trajectories")
+    assert a.keys() == b.keys() and len(a.keys()) == continued.attempts
+    for key in a.keys():
+        np.testing.assert_array_equal(a.read(key).x, b.read(key).x)
+    x = torch.tensor([[0.3, -0.2], [1.0, 0.5]], dtype=torch.float64)
+    assert torch.equal(torchtraj.load_policy(run).approximator.predict_mean(x),
+                       torchtraj.load_policy(untouched).approximator.predict_mean(x))
+    after = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert after["forgotten"] == state["forgotten"]  # the record survives the later iterations
+    new = f"approximators/attempt_{continued.attempts - 1:04d}.pt"
+    assert new in after["files"] and (run / new).is_file()  # later attempts have their files again
+
+
+def test_forget_history_still_refuses_a_damaged_file_and_a_directory_without_checkpoint(run, tmp_path):
+    from torchtraj.learning import RunDirectory
+
+    (run / "approximators" / "attempt_0000.pt").unlink()
+    _flip(run / "approximators" / "attempt_0001.pt", 2, n=64)
+    with pytest.raises(StoreError, match=r"attempt_0001\.pt does not match the checksum"):
+        RunDirectory(run).forget_history()
+    with pytest.raises(StoreError, match=r"checkpoint\.pt: missing; there is no run history"):
+        RunDirectory(tmp_path / "empty").forget_history()

@@ -7,6 +7,7 @@
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
+    torchtraj forget_history --run_dir results/curves/full__gp__seed0/run   # continue a run kept without approximators/
     torchtraj fit --config ... --print_config                   # the full resolved config
 
 Each subcommand is a method of :class:`Workbench` (it fills LightningCLI's trainer slot, but it
@@ -195,6 +196,24 @@ class Workbench:
         print(f"learning curve written to {path}")
         return path
 
+    def forget_history(self, model: None = None, datamodule: None = None, *, run_dir: Path) -> list[str]:
+        """Let a run continue without the per-attempt approximators it no longer has.
+
+        A run directory kept or copied without its approximators/ folder (large; results/ keeps
+        only approximator.pt and checkpoint.pt) refuses to resume, because checkpoint.pt lists those
+        files.  This removes the missing ones from the listing (existing files are still verified);
+        continuing stays exact, but the run can no longer be evaluated at those attempts.
+
+        Args:
+            run_dir: the run directory.
+        """
+        from torchtraj.learning import RunDirectory
+
+        gone = RunDirectory(run_dir).forget_history()
+        print(f"{run_dir}: forgot {len(gone)} per-attempt approximator(s)" + (f" ({gone[0]} ... {gone[-1]})"
+                                                                              if gone else ""))
+        return gone
+
     def study(self, model: None = None, datamodule: None = None, **kwargs) -> list:
         """Run a grid of learning runs (scenario x approximator x seed) and evaluate each.
 
@@ -250,7 +269,7 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report")}
+                                                                   "report", "forget_history")}
 
     def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
         self._building = subcommand

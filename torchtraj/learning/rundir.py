@@ -139,9 +139,12 @@ class RunDirectory:
             if path == self.latest_approximator:
                 rebuild.append(rel)
                 continue
-            what = "is missing" if not path.is_file() else "does not match the checksum in checkpoint.pt"
-            raise StoreError(f"{path} {what}; it cannot be rebuilt exactly: restore it from a backup or start "
-                             "a new run directory")
+            if not path.is_file():
+                raise StoreError(f"{path} is missing; it cannot be rebuilt exactly: restore it from a backup, or "
+                                 f"continue without the run's history (`torchtraj forget_history --run_dir "
+                                 f"{self.root}`), or start a new run directory")
+            raise StoreError(f"{path} does not match the checksum in checkpoint.pt; it cannot be rebuilt exactly: "
+                             "restore it from a backup or start a new run directory")
         for path in self.approximator_files():
             match = _ATTEMPT_FILE.match(path.name)
             if match and int(match.group(1)) >= completed:
@@ -149,6 +152,33 @@ class RunDirectory:
             if self.relative(path) not in files:
                 raise StoreError(f"{path}: not written by this run (not listed in checkpoint.pt); move it away")
         return rebuild
+
+    def forget_history(self) -> list[str]:
+        """Accept that the per-attempt approximators the checkpoint lists are gone (a run directory
+        kept or copied without its ``approximators/`` folder, which is large): remove the missing
+        ones from the checkpoint's listing, so that the run can be continued, and return them.
+
+        Continuing stays exact (the checkpoint holds the latest approximator and the loop state);
+        what is lost is evaluating the run at those attempts (``evaluate --budget``, ``load_policy``
+        with an ``attempt``).  Files that exist are still verified: a damaged one is a
+        :class:`StoreError`, as on resume.  The forgotten names are kept in the checkpoint
+        (``"forgotten"``).  Takes the directory's lock."""
+        with self.lock:
+            state = self.load_checkpoint()
+            if state is None:
+                raise StoreError(f"{self.checkpoint}: missing; there is no run history to forget in {self.root}")
+            files = dict(state.get("files", {}))
+            gone = sorted(rel for rel in files
+                          if rel.startswith("approximators/") and not (self.root / rel).is_file())
+            for rel in gone:
+                del files[rel]
+            self.verify_approximators(files, state["attempt"])  # what is left must still be intact
+            if gone:
+                forgotten = sorted(set(state.get("forgotten", [])) | set(gone))
+                self.save_checkpoint({**state, "files": files, "forgotten": forgotten})
+                log.info("%s: forgot %d per-attempt approximator(s) (%s ... %s)", self.root, len(gone), gone[0],
+                         gone[-1])
+            return gone
 
     # --- JSON records ----------------------------------------------------------------
     def write_json(self, path: Path, data: dict) -> None:
