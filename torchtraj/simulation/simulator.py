@@ -343,6 +343,9 @@ class _StepControl:
             h1 = torch.where(dmax <= 1e-15, torch.maximum(torch.full_like(h0, 1e-6), h0 * 1e-3),
                              (0.01 / dmax) ** (1.0 / (DP_ERROR_ORDER + 1)))
             h = torch.minimum(100 * h0, h1)
+            # a derivative that overflows the scale (d1 = inf) gives h0 = 0 and then 0 / 0: start from
+            # scipy's floor instead of a NaN step, which no rejection would ever shrink
+            h = torch.where(torch.isfinite(h) & (h > 0), h, torch.full_like(h, 1e-6))
         return torch.minimum(h, torch.full_like(h, self.max_step))
 
     def assess(self, step, ws: _WorkingSet, h_try: torch.Tensor):
@@ -559,6 +562,10 @@ def simulate(
         raise ConfigError(f"rtol and atol must be positive, got rtol={rtol}, atol={atol}")
     if method == "rk4" and not step_size > 0:
         raise ConfigError(f"step_size must be positive, got {step_size}")
+    if first_step is not None and not (0 < first_step < math.inf):
+        raise ConfigError(f"first_step must be positive and finite (or None), got {first_step}")
+    if not max_step > 0:
+        raise ConfigError(f"max_step must be positive, got {max_step}")
     x0 = as_tensor(x0, "x0")
     if x0.ndim == 1:
         x0 = x0.unsqueeze(0)
