@@ -149,3 +149,77 @@ def test_a_system_without_declared_positions_is_told_what_to_declare():
     with pytest.raises(ConfigError, match="choose joint_indices"):
         design_lqr_pi(CartPole())
     assert np.all(design_lqr_pi(CartPole(), joint_indices=(0,)).design.eigenvalues.real < 0)
+
+
+def test_half_widths_fall_back_to_one_where_a_bound_is_infinite_or_without_width():
+    from torchtraj.box import Box
+    from torchtraj.simulation.lqr import _half_widths, default_weights
+
+    box = Box([-np.inf, 2.0, -0.25, -3.0], [1.0, 2.0, 0.25, 1.0])
+    np.testing.assert_array_equal(_half_widths(box), [1.0, 1.0, 0.25, 2.0])
+    np.testing.assert_array_equal(_half_widths(box, [3, 2]), [2.0, 0.25])
+    system = ManutecR3()
+    assert all(np.array_equal(a, b) for a, b in zip(default_weights(system),
+                                                    default_weights(system, system.position_indices)))
+
+
+def test_a_goal_given_in_part_takes_the_rest_from_the_problem():
+    system = ManutecR3()
+    problem = system.point_to_point()
+    both = design_lqr_pi(system, **PAPER_WEIGHTS)
+    only_x = design_lqr_pi(system, x_goal=problem.x_goal.reshape(1, -1), **PAPER_WEIGHTS)  # (1, n_x) is flattened
+    only_u = design_lqr_pi(system, u_goal=problem.u_goal.reshape(1, -1), **PAPER_WEIGHTS)
+    for pi in (only_x, only_u):
+        np.testing.assert_array_equal(pi.x_goal.numpy(), problem.x_goal)
+        np.testing.assert_array_equal(pi.u_goal.numpy(), problem.u_goal)
+        np.testing.assert_allclose(pi.K.numpy(), both.K.numpy(), rtol=1e-12, atol=1e-12)
+    assert float(np.abs(problem.u_goal).max()) > 1.0  # the arm's holding torques: a zero u_goal would show
+    A, B = system.linearize(problem.x_goal, problem.u_goal)
+    np.testing.assert_array_equal(both.design.A, A)
+    np.testing.assert_array_equal(both.design.B, B)
+    assert both.control_box is system.control_box
+    assert design_lqr_pi(system, clip=False, **PAPER_WEIGHTS).control_box is None
+    with pytest.raises(ConfigError, match=r"x_goal and u_goal must be fully specified \(no NaN\)"):
+        design_lqr_pi(system, x_goal=np.r_[problem.x_goal[:5], np.nan], u_goal=problem.u_goal)
+
+
+def test_bad_indices_and_weights_are_refused_naming_them():
+    system = ManutecR3()
+    for joints in ((0, 6), (6,), (-1, 2), ()):
+        with pytest.raises(ConfigError, match=r"joint_indices .* must be distinct indices into the 6 states"):
+            design_lqr_pi(system, joint_indices=joints)
+    with pytest.raises(ConfigError, match=r"^CartPole has 2 positions but 1 control\(s\)"):
+        design_lqr_pi(CartPole())
+    with pytest.raises(ShapeError, match=r"^Q_x: expected a scalar, \(6,\) or \(6, 6\)"):
+        design_lqr_pi(system, Q_x=np.ones(5))
+    with pytest.raises(ShapeError, match=r"^Q_u: expected a scalar, \(3,\) or \(3, 3\)"):
+        design_lqr_pi(system, Q_u=np.ones(2))
+    with pytest.raises(ShapeError, match=r"^Q_i: expected a scalar, \(2,\) or \(2, 2\)"):
+        design_lqr_pi(system, Q_i=np.ones(3), joint_indices=(0, 1))
+
+
+def test_declared_indices_are_checked_naming_the_system():
+    class NoPositions(DoubleIntegrator):
+        position_indices = None
+
+    class Overlapping(DoubleIntegrator):
+        position_indices, velocity_indices = (0,), (0,)
+
+    with pytest.raises(ConfigError, match=r"^NoPositions declares no position_indices"):
+        design_lqr_pi(NoPositions())
+    with pytest.raises(ConfigError, match=r"^Overlapping: velocity_indices \(0,\) must pair one-to-one"):
+        design_lqr_pi(Overlapping())
+
+
+def test_the_handover_builds_its_pi_controller_at_the_given_goal_and_joints():
+    system = ManutecR3()
+    problem = system.point_to_point()
+    learned = LinearFeedback(np.zeros((3, 6)), problem.x_goal, problem.u_goal)
+    settings = Handover(Q_x=PAPER_WEIGHTS["Q_x"], Q_i=[10.0, 4500.0], joint_indices=[0, 1], c_in=0.1, c_out=0.5)
+    u_goal = problem.u_goal + 0.5
+    switched = settings.build(system, learned, problem.x_goal, u_goal)
+    reference = design_lqr_pi(system, problem.x_goal, u_goal, Q_x=PAPER_WEIGHTS["Q_x"], Q_i=[10.0, 4500.0],
+                              joint_indices=[0, 1])
+    assert switched.pi.joint_indices == (0, 1)
+    np.testing.assert_array_equal(switched.pi.u_goal.numpy(), u_goal)
+    np.testing.assert_array_equal(switched.pi.K_i.numpy(), reference.K_i.numpy())

@@ -109,7 +109,8 @@ def test_each_policy_follows_its_formula_and_clips():
     np.testing.assert_allclose(LinearFeedback(K, [0.1, 0.0], [0.2])(0.0, x).numpy(), raw, atol=1e-15)
 
     fn = CallablePolicy(lambda t, x: x[:, :1] * 2 + t.unsqueeze(-1), n_u=1, control_box=system.control_box)
-    np.testing.assert_allclose(fn(0.25, x).numpy(), np.clip(2 * x.numpy()[:, :1] + 0.25, -1, 1), atol=1e-15)
+    np.testing.assert_allclose(fn(0.1, x).numpy(), np.clip(2 * x.numpy()[:, :1] + 0.1, -1, 1), rtol=0,
+                               atol=1e-15)  # t in the state's dtype (0.1 in float32 is off by 1.5e-9)
 
     class Linear:  # predict_mean as numpy float32: cast to the state's dtype
         def predict_mean(self, x):
@@ -156,12 +157,36 @@ def test_switched_policy_uses_each_part_in_its_mode_and_integrates_only_in_pi_mo
     assert new_mode.tolist() == [0, 1, 1] and not bool(failed.any())
 
 
+def test_switched_policy_defaults_error_control_and_entry_on_the_boundary():
+    pi = LQRPIController([[1.0, 2.0]], [[0.5]], [0.0, 0.0], [0.0], (0,))
+    switched = SwitchedPolicy(ConstantControl([0.0]), pi)
+    assert (switched.c_in, switched.c_out, switched.on_exit, switched.exit_distance) == (0.15, 0.6, "fail", "state")
+    assert switched.aux_error_control is False  # the constant controls stay outside the error control
+    assert SwitchedPolicy(LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0]), pi).aux_error_control is True
+    on_boundary = SwitchedPolicy(ConstantControl([0.0]), pi, c_in=0.25, c_out=1.0)
+    x0 = torch.tensor([[0.25, 3.0], [-0.25, 0.0], [0.2500001, 0.0]], dtype=F64)
+    assert on_boundary.initial_mode(x0).tolist() == [1, 1, 0]  # ||q - q_goal|| <= c_in hands over
+
+
+def test_learned_policy_takes_n_u_from_the_argument_before_the_box():
+    from torchtraj.box import Box
+
+    class Two:
+        def predict_mean(self, x):
+            return torch.stack([x[:, 0], -x[:, 0]], -1) * 3
+
+    policy = LearnedPolicy(Two(), Box([-1.0], [1.0]), n_u=2)  # one bound for both controls
+    assert policy.n_u == 2
+    np.testing.assert_allclose(policy(0.0, torch.tensor([[0.2, 0.0], [1.0, 0.0]], dtype=F64)).numpy(),
+                               [[0.6, -0.6], [1.0, -1.0]], rtol=0, atol=1e-15)
+
+
 def test_policies_refuse_bad_shapes_and_settings():
     system = DoubleIntegrator()
-    x = torch.zeros(2, 2, dtype=F64)
+    x = torch.zeros(3, 2, dtype=F64)
     with pytest.raises(ShapeError, match=r"x: expected shape \(B, n_x\), got \(2,\)"):
         LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0])(0.0, torch.zeros(2))
-    with pytest.raises(ShapeError, match=r"policy function returned shape \(2, 2\), expected \(2, 1\)"):
+    with pytest.raises(ShapeError, match=r"policy function returned shape \(3, 2\), expected \(3, 1\)"):
         CallablePolicy(lambda t, x: x, n_u=1)(0.0, x)
     with pytest.raises(ConfigError, match=r"object has no predict_mean\(x\) method"):
         LearnedPolicy(object(), system.control_box)
@@ -170,7 +195,7 @@ def test_policies_refuse_bad_shapes_and_settings():
         def predict_mean(self, x):
             return torch.zeros(x.shape[0], 2, dtype=x.dtype)
 
-    with pytest.raises(ShapeError, match=r"predict_mean returned shape \(2, 2\), expected \(2, 1\)"):
+    with pytest.raises(ShapeError, match=r"predict_mean returned shape \(3, 2\), expected \(3, 1\)"):
         LearnedPolicy(Wide(), system.control_box)(0.0, x)
     with pytest.raises(ShapeError, match=r"K: expected shape \(n_u, n_x\), got \(2,\)"):
         LinearFeedback([1.0, 1.0], [0.0, 0.0], [0.0])
@@ -178,12 +203,15 @@ def test_policies_refuse_bad_shapes_and_settings():
         LinearFeedback([[1.0, 1.0]], [0.0, 0.0, 0.0], [0.0])
     with pytest.raises(ShapeError, match=r"u: expected shape \(n_u,\) or \(B, n_u\), got \(1, 1, 1\)"):
         ConstantControl(torch.zeros(1, 1, 1))
+    with pytest.raises(ShapeError, match=r"^ConstantControl holds 3 controls but x has 4 rows"):
+        ConstantControl(torch.zeros(3, 1)).initial_aux(torch.zeros(4, 2))
     with pytest.raises(ShapeError, match=r"disagree in n_u"):
         LQRPIController([[1.0, 2.0]], [[0.5], [0.5]], [0.0, 0.0], [0.0], (0,))
     pi = LQRPIController([[1.0, 2.0]], [[0.5]], [0.0, 0.0], [0.0], (0,))
     learned = ConstantControl([0.0])
-    with pytest.raises(ConfigError, match=r"need 0 < c_in < c_out, got c_in=0.5, c_out=0.5"):
-        SwitchedPolicy(learned, pi, c_in=0.5, c_out=0.5)
+    for c_in, c_out in ((0.5, 0.5), (0.0, 0.5)):
+        with pytest.raises(ConfigError, match=rf"need 0 < c_in < c_out, got c_in={c_in}, c_out={c_out}"):
+            SwitchedPolicy(learned, pi, c_in=c_in, c_out=c_out)
     with pytest.raises(ConfigError, match=r"on_exit must be 'fail' or 'switch_back', got 'x'"):
         SwitchedPolicy(learned, pi, on_exit="x")
     with pytest.raises(ConfigError, match=r"exit_distance must be 'state' or 'joints', got 'x'"):

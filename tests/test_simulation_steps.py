@@ -11,7 +11,7 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from torchtraj.simulation import ConstantControl, LinearFeedback, simulate
+from torchtraj.simulation import CallablePolicy, ConstantControl, LinearFeedback, simulate
 from torchtraj.systems import DoubleIntegrator, Pendulum
 
 F64 = torch.float64
@@ -19,16 +19,18 @@ PENDULUM = Pendulum(u_max=50.0, x_max=(50.0, 50.0))
 GAIN, X_REF = np.array([[1.5, 0.4]]), np.array([0.3, 0.0])
 
 
-def pendulum_rhs(_t, x, cost=False):
-    """The pendulum under ``u = -K (x - x_ref)`` (numpy), optionally with the running cost u^2."""
+def pendulum_rhs(t, x, cost=False):
+    """The pendulum under ``u = -K (x - x_ref) + 0.5 sin 3t`` (numpy; time-varying, so that every
+    stage's time matters), optionally with the running cost u^2."""
     g, m, ell, c = PENDULUM.gravity, PENDULUM.mass, PENDULUM.length, PENDULUM.damping
-    u = float(-(GAIN @ (x[:2] - X_REF))[0])
+    u = float(-(GAIN @ (x[:2] - X_REF))[0]) + 0.5 * math.sin(3 * t)
     accel = (u - c * x[1] - m * g * ell * math.sin(x[0])) / (m * ell ** 2)
     return np.array([x[1], accel] + ([u * u] if cost else []))
 
 
 def policy():
-    return LinearFeedback(GAIN, X_REF, [0.0])
+    feedback = LinearFeedback(GAIN, X_REF, [0.0])
+    return CallablePolicy(lambda t, x: feedback(t, x) + 0.5 * torch.sin(3 * t).unsqueeze(-1), n_u=1)
 
 
 @pytest.mark.parametrize("options", [
@@ -66,15 +68,16 @@ def test_dopri5_with_a_running_cost_keeps_it_under_error_control():
 
 
 def _rk4_reference(f, x0, h, n):
-    """Classical RK4 with fixed step ``h`` for ``n`` steps; returns the step ends and derivatives."""
-    xs, fs = [np.asarray(x0, float)], [f(x0)]
-    for _ in range(n):
-        x, k1 = xs[-1], fs[-1]
-        k2 = f(x + h / 2 * k1)
-        k3 = f(x + h / 2 * k2)
-        k4 = f(x + h * k3)
+    """Classical RK4 for ``xdot = f(t, x)`` with fixed step ``h`` for ``n`` steps; returns the step
+    ends and the derivatives there."""
+    xs, fs = [np.asarray(x0, float)], [f(0.0, x0)]
+    for i in range(n):
+        t, x, k1 = i * h, xs[-1], fs[-1]
+        k2 = f(t + h / 2, x + h / 2 * k1)
+        k3 = f(t + h / 2, x + h / 2 * k2)
+        k4 = f(t + h, x + h * k3)
         xs.append(x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
-        fs.append(f(xs[-1]))
+        fs.append(f(t + h, xs[-1]))
     return np.array(xs), np.array(fs)
 
 
@@ -84,7 +87,7 @@ def test_rk4_is_the_classical_scheme_with_hermite_dense_output():
     grid = np.array([0.0, 0.013, 0.05, 0.31, 0.5, 0.77, 0.999, 1.0])
     res = simulate(PENDULUM, policy(), torch.tensor(x0), t_final, torch.tensor(grid), method="rk4", step_size=h,
                    check_box=False)
-    xs, fs = _rk4_reference(lambda x: pendulum_rhs(0.0, x), x0, h, 20)
+    xs, fs = _rk4_reference(pendulum_rhs, x0, h, 20)
     assert int(res.n_steps[0]) == 20 and int(res.n_fev[0]) == 1 + 4 * 20
     np.testing.assert_allclose(res.x_final[0].numpy(), xs[-1], rtol=0, atol=1e-13)
     for k, t in enumerate(grid):
