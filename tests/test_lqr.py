@@ -210,16 +210,3 @@ def test_declared_indices_are_checked_naming_the_system():
     with pytest.raises(ConfigError, match=r"^Overlapping: velocity_indices \(0,\) must pair one-to-one"):
         design_lqr_pi(Overlapping())
 
-
-def test_the_handover_builds_its_pi_controller_at_the_given_goal_and_joints():
-    system = ManutecR3()
-    problem = system.point_to_point()
-    learned = LinearFeedback(np.zeros((3, 6)), problem.x_goal, problem.u_goal)
-    settings = Handover(Q_x=PAPER_WEIGHTS["Q_x"], Q_i=[10.0, 4500.0], joint_indices=[0, 1], c_in=0.1, c_out=0.5)
-    u_goal = problem.u_goal + 0.5
-    switched = settings.build(system, learned, problem.x_goal, u_goal)
-    reference = design_lqr_pi(system, problem.x_goal, u_goal, Q_x=PAPER_WEIGHTS["Q_x"], Q_i=[10.0, 4500.0],
-                              joint_indices=[0, 1])
-    assert switched.pi.joint_indices == (0, 1)
-    np.testing.assert_array_equal(switched.pi.u_goal.numpy(), u_goal)
-    np.testing.assert_array_equal(switched.pi.K_i.numpy(), reference.K_i.numpy())

@@ -95,6 +95,17 @@ def test_build_designs_the_pi_controller_with_these_settings():
     default = Handover().build(system, learned)  # the system's goal, scaled weights and radii
     assert (default.c_in, default.c_out) == Handover().radii(system)
     np.testing.assert_array_equal(default.pi.x_goal.numpy(), system.point_to_point().x_goal)
+    # a goal control of its own and integrals on two of the arm's three joints reach the design
+    arm = ManutecR3()
+    problem = arm.point_to_point()
+    weights = {"Q_x": [80.0, 350.0, 100.0, 0.0, 0.0, 0.0], "Q_i": [10.0, 4500.0]}
+    u_goal = problem.u_goal + 0.5
+    switched = Handover(**weights, joint_indices=[0, 1]).build(arm, ConstantControl(problem.u_goal), problem.x_goal,
+                                                               u_goal)
+    reference = design_lqr_pi(arm, problem.x_goal, u_goal, **weights, joint_indices=[0, 1])
+    assert switched.pi.joint_indices == (0, 1)
+    np.testing.assert_array_equal(switched.pi.u_goal.numpy(), u_goal)
+    np.testing.assert_array_equal(switched.pi.K_i.numpy(), reference.K_i.numpy())
 
 
 # --- the policies -------------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
-    torchtraj forget_history --run_dir results/curves/full__gp__seed0/run   # continue a run kept without approximators/
+    torchtraj forget_history --run_dir results/curves/halton__ensemble__seed0/run   # resume without approximators/
     torchtraj fit --config ... --print_config                   # the full resolved config
 
 Each subcommand is a method of :class:`Workbench` (it fills LightningCLI's trainer slot, but it
