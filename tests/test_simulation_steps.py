@@ -38,14 +38,18 @@ def policy():
     {"rtol": 1e-4, "atol": 1e-6},            # large steps, rejections
     {"rtol": 1e-6, "atol": 1e-8, "max_step": 0.05},
     {"rtol": 1e-6, "atol": 1e-8, "first_step": 0.3},
+    {"rtol": 1e-6, "atol": 1e-8, "first_step": 0.3, "max_step": 0.1},  # the first step capped too
+    {"rtol": 1e-8, "atol": 1e-9, "t_final": 1e-3},  # the heuristic's trial step capped by the horizon
 ])
 def test_dopri5_takes_scipys_rk45_steps(options):
+    options = dict(options)
+    t_final = options.pop("t_final", 4.0)
     x0 = np.array([[2.0, 0.0], [0.2, -1.0], [-2.8, 3.0]])
-    grid = np.linspace(0.0, 4.0, 57)
-    res = simulate(PENDULUM, policy(), torch.tensor(x0), 4.0, torch.tensor(grid), check_box=False, **options)
+    grid = np.linspace(0.0, t_final, 57)
+    res = simulate(PENDULUM, policy(), torch.tensor(x0), t_final, torch.tensor(grid), check_box=False, **options)
     assert res.event == ["horizon"] * 3
     for b in range(3):
-        sol = solve_ivp(pendulum_rhs, (0.0, 4.0), x0[b], method="RK45", dense_output=True, **options)
+        sol = solve_ivp(pendulum_rhs, (0.0, t_final), x0[b], method="RK45", dense_output=True, **options)
         assert sol.success
         assert int(res.n_steps[b]) == len(sol.t) - 1
         assert int(res.n_fev[b]) == sol.nfev  # 2 + 6 per attempted step: the rejections agree too

@@ -281,7 +281,7 @@ class _Recorder:
         self.event_time[r] = t
         self.y_final[r] = y
         self.mode_final[r] = mode
-        self.u_final[r] = self.loop.control(t, y, mode) if torch.isfinite(y).all() else float("nan")
+        self.u_final[r] = self.loop.control(t, y, mode)  # committed states are finite
         # grid points at exactly the event time get the final state
         self.fill_grid(r, t, lambda tk, pos: y[pos], mode)
 
@@ -291,8 +291,6 @@ class _Recorder:
         names = list(EVENTS)
         names[POLICY_FAIL] = loop.policy.failure_event
         cost_final = self.y_final[:, -1] if self.with_cost else torch.full((B,), float("nan"), **loop.kw)
-        if not self.with_cost:
-            self.cost.fill_(float("nan"))
         return SimulationResult(
             t=self.grid, x=self.x, u=self.u, aux=self.aux, mode=self.mode, cost=self.cost,
             event=[names[int(c)] for c in self.code.cpu()], event_time=self.event_time,
@@ -576,7 +574,10 @@ def simulate(
         raise ShapeError(f"policy gives {policy.n_u} controls but {system.name} takes {system.n_u}")
     kw = {"dtype": x0.dtype, "device": x0.device}
     B, n_x, n_u, n_aux = x0.shape[0], system.n_x, system.n_u, policy.n_aux
-    t_end = as_tensor(t_final, "t_final", **kw).reshape(-1).expand(B).clone()
+    t_end = as_tensor(t_final, "t_final", **kw).reshape(-1)
+    if t_end.numel() not in (1, B):
+        raise ShapeError(f"t_final: expected a float or shape ({B},), got {t_end.numel()} values")
+    t_end = t_end.expand(B).clone()
     check_finite(t_end, "t_final")
     if bool((t_end < 0).any()):
         raise ConfigError("t_final must be non-negative")

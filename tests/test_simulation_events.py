@@ -1,0 +1,240 @@
+"""The simulator's bookkeeping: which event wins, the closest approach, the finals and counters, the
+grid, the numerical-failure events and the settings that change where a row ends.
+
+Cases are chosen so that the right answer is known exactly: constant controls on the double
+integrator (polynomial solutions, exact under RK4 and DOPRI5), step ends at multiples of RK4's fixed
+step, and guards that are equal bit for bit where their order decides the event.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from torchtraj.box import Box
+from torchtraj.errors import NonFiniteError, ShapeError
+from torchtraj.simulation import CallablePolicy, ConstantControl, LinearFeedback, simulate
+from torchtraj.simulation.policies import Policy
+from torchtraj.systems import DoubleIntegrator
+
+F64 = torch.float64
+
+
+class Tripwire(Policy):
+    """``u = 0``; its guard ``p - level`` fires a transition that fails the row (event ``"tripped"``)."""
+
+    n_u = 1
+    failure_event = "tripped"
+
+    def __init__(self, level: float):
+        self.level = level
+
+    def control(self, t, x, aux, mode):
+        return x.new_zeros(x.shape[0], 1)
+
+    def guard(self, t, x, aux, mode):
+        return x[:, 0] - self.level
+
+    def transition(self, t, x, aux, mode, fired):
+        return aux, mode, fired.clone()
+
+
+class TwoStage(Policy):
+    """``u = 0``; at ``t = 1`` rows with ``p > 0`` fail, the others go to mode 1, whose guard holds at
+    once, so that they move on to mode 2 in the same instant (where the guard is off).  The one
+    auxiliary state counts a row's transitions."""
+
+    n_u, n_aux = 1, 1
+
+    def control(self, t, x, aux, mode):
+        return x.new_zeros(x.shape[0], 1)
+
+    def guard(self, t, x, aux, mode):
+        return torch.where(mode < 2, t - 1.0, torch.full_like(t, -1.0))
+
+    def transition(self, t, x, aux, mode, fired):
+        failed = fired & (mode == 0) & (x[:, 0] > 0)
+        return aux + fired.unsqueeze(-1), torch.where(fired & ~failed, mode + 1, mode), failed
+
+
+def test_events_at_the_start_follow_box_policy_goal_horizon_priority():
+    system = DoubleIntegrator()  # box |p| <= 5, |v| <= 3, widened to 5.25 / 3.15
+    x0 = torch.tensor([[1.0, 0.0], [0.0, 0.0], [6.0, 0.0], [1.0, 0.0], [0.0, 0.0]], dtype=F64)
+    t_final = torch.tensor([0.0, 0.0, 1.0, 1.0, 1.0], dtype=F64)
+    res = simulate(system, ConstantControl([0.0]), x0, t_final, goal=[1.0, 0.0])
+    assert res.event == ["reached_goal", "horizon", "left_box", "reached_goal", "horizon"]
+    assert res.event_time.tolist() == [0.0, 0.0, 0.0, 0.0, 1.0]
+    assert res.n_steps[:4].tolist() == [0, 0, 0, 0] and int(res.n_steps[4]) > 0
+    # a policy whose guard holds at the start fails the row, unless it is outside the box
+    x0 = torch.tensor([[3.0, 0.0], [6.0, 0.0], [0.0, 0.0]], dtype=F64)
+    res = simulate(system, Tripwire(level=2.0), x0, 1.0, goal=[3.0, 0.0])
+    assert res.event == ["tripped", "left_box", "horizon"]
+    assert res.event_time.tolist() == [0.0, 0.0, 1.0]
+    assert torch.equal(res.x_final[:2], x0[:2])
+
+
+def test_on_a_tie_the_box_wins_over_the_policy_and_the_policy_over_the_goal():
+    system = DoubleIntegrator(u_max=1.0, x_max=(5.0, 10.0))
+    edge = float(system.state_box.widened(0.05).upper[0])  # the box guard is p - edge, bit for bit
+    x0 = torch.tensor([[0.0, 1.0]], dtype=F64)  # p = t
+    opts = {"max_step": 0.5}
+    res = simulate(system, Tripwire(level=edge), x0, 10.0, **opts)
+    assert res.event == ["left_box"]
+    assert float(res.event_time[0]) == pytest.approx(edge, abs=1e-12)
+    res = simulate(system, Tripwire(level=edge), x0, 10.0, check_box=False, **opts)
+    assert res.event == ["tripped"]
+    assert float(res.event_time[0]) == pytest.approx(edge, abs=1e-12)
+    # the policy's guard first: it ends the row before the box does
+    res = simulate(system, Tripwire(level=4.0), x0, 10.0, **opts)
+    assert res.event == ["tripped"] and float(res.event_time[0]) == pytest.approx(4.0, abs=1e-12)
+    # goal guard 0.5 - |p - 5.5| equals the policy guard p - 5 exactly for p in [4, 5.5]
+    both = {"goal": [5.5, 1.0], "reach_tol": 0.5, "check_box": False, **opts}
+    res = simulate(system, Tripwire(level=5.0), x0, 10.0, **both)
+    assert res.event == ["tripped"] and float(res.event_time[0]) == pytest.approx(5.0, abs=1e-12)
+    res = simulate(system, Tripwire(level=5.2), x0, 10.0, **both)
+    assert res.event == ["reached_goal"] and float(res.event_time[0]) == pytest.approx(5.0, abs=1e-12)
+
+
+def test_closest_approach_is_the_minimum_over_step_ends_starting_at_time_zero():
+    """RK4 steps of 0.3 on ``p = p0 + t`` (exact): the closest step end to ``(0, 1)`` is known."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[-1.0, 1.0], [0.5, 1.0]], dtype=F64)
+    opts = {"method": "rk4", "step_size": 0.3, "goal": [0.0, 1.0]}
+    res = simulate(system, ConstantControl([0.0]), x0, 2.1, stop_at_goal=False, **opts)
+    assert res.event == ["horizon", "horizon"]
+    # row 0 passes the goal at t = 1, between the step ends 0.9 (d = 0.1) and 1.2 (d = 0.2)
+    assert float(res.closest_distance[0]) == pytest.approx(0.1, abs=1e-12)
+    assert float(res.closest_time[0]) == pytest.approx(0.9, abs=1e-12)
+    # row 1 moves away from it: closest at the start
+    assert float(res.closest_distance[1]) == 0.5 and float(res.closest_time[1]) == 0.0
+    # with the goal stopping the run, the located event (d = reach_tol) is the closest point
+    res = simulate(system, ConstantControl([0.0]), x0, 2.1, reach_tol=0.15, **opts)
+    assert res.event == ["reached_goal", "horizon"]
+    assert float(res.event_time[0]) == pytest.approx(0.85, abs=1e-12)
+    assert float(res.closest_distance[0]) == pytest.approx(0.15, abs=1e-12)
+    assert float(res.closest_time[0]) == pytest.approx(0.85, abs=1e-12)
+    no_goal = simulate(system, ConstantControl([0.0]), x0, 2.1, method="rk4", step_size=0.3)
+    assert torch.isnan(no_goal.closest_distance).all() and torch.isnan(no_goal.closest_time).all()
+
+
+def test_finals_counters_and_an_absent_running_cost():
+    system = DoubleIntegrator(u_max=100.0, x_max=(5.0, 50.0))
+    K = torch.tensor([[-0.5, 0.0]], dtype=F64)  # p'' = p / 2, unstable: some rows leave the box at different times
+    policy = LinearFeedback(K, [0.0, 0.0], [0.0])
+    x0 = torch.tensor([[1.0, 0.0], [0.2, 0.1], [-0.1, 0.0]], dtype=F64)
+    res = simulate(system, policy, x0, torch.tensor([8.0, 8.0, 1.0], dtype=F64))
+    assert res.event == ["left_box", "left_box", "horizon"]
+    assert len(set(res.event_time.tolist())) == 3
+    # the control at the final state, through the policy
+    torch.testing.assert_close(res.u_final, -res.x_final @ K.T, rtol=0, atol=1e-14)
+    assert torch.isnan(res.cost).all() and torch.isnan(res.cost_final).all()
+    # DOPRI5 counts: the start, the first-step heuristic's trial, then 6 per attempted step; every
+    # batched call serves all running rows, so the longest-running row took part in each of them
+    assert torch.equal(res.n_fev, 2 + 6 * (res.n_steps + res.n_rejected))
+    assert res.n_calls == int(res.n_fev.max())
+    given = simulate(system, policy, x0, 1.0, first_step=0.01)
+    assert torch.equal(given.n_fev, 1 + 6 * (given.n_steps + given.n_rejected))
+    rk4 = simulate(system, policy, x0, 1.0, method="rk4", step_size=0.1)
+    assert rk4.n_steps.tolist() == [10, 10, 10] and rk4.n_rejected.tolist() == [0, 0, 0]
+    assert rk4.n_fev.tolist() == [41, 41, 41] and rk4.n_calls == 41
+    assert res.method == "dopri5" and rk4.method == "rk4"
+
+
+def test_max_steps_ends_the_row_where_it_is():
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[0.0, 1.0]], dtype=F64)
+    grid = torch.linspace(0.0, 1.0, 11, dtype=F64)
+    res = simulate(system, ConstantControl([0.5]), x0, 1.0, grid, method="rk4", step_size=0.1, max_steps=5)
+    assert res.event == ["max_steps"] and int(res.n_steps[0]) == 5
+    t = float(res.event_time[0])
+    assert t == pytest.approx(0.5, abs=1e-12)
+    np.testing.assert_allclose(res.x_final[0].numpy(), [t + 0.25 * t * t, 1.0 + 0.5 * t], rtol=0, atol=1e-14)
+    filled = ~torch.isnan(res.x[0, :, 0])
+    assert bool(filled[:5].all()) and not bool(filled[6:].any())
+    np.testing.assert_allclose(res.x[0, :5, 0].numpy(), (grid[:5] + 0.25 * grid[:5] ** 2).numpy(), atol=1e-14)
+
+
+def test_a_state_that_overflows_ends_rk4_as_non_finite_at_its_last_finite_step():
+    system = DoubleIntegrator(u_max=1e308, x_max=(1e308, 1e308))
+    policy = CallablePolicy(lambda t, x: torch.where(x[:, :1] > 1.5, torch.full_like(x[:, :1], 1e306),
+                                                     -x[:, :1]), n_u=1)
+    x0 = torch.tensor([[2.0, 0.0], [1.0, 0.0]], dtype=F64)
+    # p = 2 + 5e305 t^2 is finite at t = 18 and overflows before t = 20 (a stage state of that step)
+    res = simulate(system, policy, x0, 24.0, method="rk4", step_size=2.0, check_box=False)
+    assert res.event == ["non_finite", "horizon"]
+    assert float(res.event_time[0]) == 18.0 and int(res.n_steps[0]) == 9
+    np.testing.assert_allclose(res.x_final[0].numpy(), [1.62e308, 1.8e307], rtol=1e-12)
+    assert torch.isfinite(res.u_final).all()
+
+
+def test_per_row_grids_empty_grids_and_grid_errors():
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[0.0, 1.0], [1.0, -1.0]], dtype=F64)
+    grid = torch.tensor([[0.0, 0.5, 1.0, 2.0], [0.25, 0.25, 1.5, 3.0]], dtype=F64)
+    res = simulate(system, ConstantControl([0.0]), x0, torch.tensor([2.0, 3.0], dtype=F64), grid)
+    assert torch.equal(res.t, grid)
+    torch.testing.assert_close(res.x[..., 0], x0[:, :1] + x0[:, 1:] * grid, rtol=0, atol=1e-12)
+    assert res.mode.tolist() == [[0] * 4] * 2
+    empty = simulate(system, ConstantControl([0.0]), x0, 1.0, torch.zeros(0, dtype=F64))
+    assert empty.x.shape == (2, 0, 2) and empty.u.shape == (2, 0, 1) and empty.event == ["horizon"] * 2
+    moved = torch.tensor([[1.0, 0.0], [-1.0, 0.0]], dtype=F64)  # p + v t at t = 1
+    torch.testing.assert_close(empty.x_final, x0 + moved, rtol=0, atol=1e-12)
+    with pytest.raises(ShapeError, match=r"t_eval: expected shape \(K,\) or \(2, K\), got \(2, 2, 2\)"):
+        simulate(system, ConstantControl([0.0]), x0, 1.0, torch.zeros(2, 2, 2))
+    with pytest.raises(NonFiniteError, match="t_eval"):
+        simulate(system, ConstantControl([0.0]), x0, 1.0, [0.0, float("nan")])
+    with pytest.raises(ShapeError, match=r"t_final: expected a float or shape \(2,\), got 3 values"):
+        simulate(system, ConstantControl([0.0]), x0, [1.0, 2.0, 3.0])
+    with pytest.raises(NonFiniteError, match="t_final"):
+        simulate(system, ConstantControl([0.0]), x0, float("nan"))
+    with pytest.raises(NonFiniteError, match="goal"):
+        simulate(system, ConstantControl([0.0]), x0, 1.0, goal=[0.0, float("inf")])
+
+
+def test_the_box_its_widening_the_goal_switch_and_the_progress_bar():
+    system = DoubleIntegrator(u_max=1.0, x_max=(5.0, 10.0))
+    x0 = torch.tensor([0.0, 1.0], dtype=F64)  # one state: a batch of one
+    opts = {"max_step": 0.5}
+    cases = [({}, 5.25), ({"box_widening": 0.2}, 6.0), ({"box_widening": 0.0}, 5.0),
+             ({"state_box": Box([-1.0, -10.0], [1.0, 10.0])}, 1.05)]
+    for kwargs, t_exit in cases:
+        res = simulate(system, ConstantControl([0.0]), x0, 10.0, **kwargs, **opts)
+        assert res.event == ["left_box"] and res.batch_size == 1
+        assert float(res.event_time[0]) == pytest.approx(t_exit, abs=1e-12)
+    res = simulate(system, ConstantControl([0.0]), x0, 10.0, check_box=False, **opts)
+    assert res.event == ["horizon"] and float(res.x_final[0, 0]) == pytest.approx(10.0, abs=1e-12)
+    # passing through the goal ball: ends there, or keeps going and records the pass
+    res = simulate(system, ConstantControl([0.0]), x0, 4.0, goal=[2.0, 1.0], reach_tol=0.1, **opts)
+    assert res.event == ["reached_goal"] and float(res.event_time[0]) == pytest.approx(1.9, abs=1e-12)
+    res = simulate(system, ConstantControl([0.0]), x0, 4.0, goal=[2.0, 1.0], reach_tol=0.1, stop_at_goal=False,
+                   **opts)
+    assert res.event == ["horizon"] and float(res.closest_distance[0]) < 0.1
+    shown = simulate(system, ConstantControl([0.0]), x0, 4.0, goal=[2.0, 1.0], reach_tol=0.1, progress=True, **opts)
+    assert shown.event == ["reached_goal"] and torch.equal(shown.event_time, simulate(
+        system, ConstantControl([0.0]), x0, 4.0, goal=[2.0, 1.0], reach_tol=0.1, **opts).event_time)
+
+
+def test_a_transition_whose_new_mode_fires_at_once_moves_on_while_a_failed_row_stays_failed():
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[1.0, 0.0], [-1.0, 0.0]], dtype=F64)
+    for method in ("rk4", "dopri5"):  # rk4 steps of 0.3: both rows fire in the same step attempt
+        res = simulate(system, TwoStage(), x0, 2.0, method=method, step_size=0.3, max_step=0.3)
+        assert res.event == ["policy_failure", "horizon"]
+        assert float(res.event_time[0]) == pytest.approx(1.0, abs=1e-12)
+        assert res.mode_final.tolist() == [0, 2]
+        assert res.aux_final[:, 0].tolist() == [1.0, 2.0]  # a failed row is not transitioned again
+        if method == "rk4":  # it fails in the step where its guard fired (the 4th: 0.9 -> 1.2)
+            assert res.n_steps.tolist() == [4, 8]  # row 1: 0.3, 0.6, 0.9, 1.0 | 1.3, 1.6, 1.9, 2.0
+        assert math.isnan(float(res.switch_time[0])) and float(res.switch_time[1]) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_of_equal_closest_approaches_the_first_is_kept():
+    """``p = -1 + t`` with RK4 steps of 0.25 passes ``p = 0.125`` between the step ends 1.0 and 1.25,
+    both 0.125 away (exact in binary)."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    res = simulate(system, ConstantControl([0.0]), torch.tensor([[-1.0, 1.0]], dtype=F64), 2.0, method="rk4",
+                   step_size=0.25, goal=[0.125, 1.0], stop_at_goal=False)
+    assert float(res.closest_distance[0]) == 0.125 and float(res.closest_time[0]) == 1.0
