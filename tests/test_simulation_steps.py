@@ -71,6 +71,23 @@ def test_dopri5_with_a_running_cost_keeps_it_under_error_control():
     assert float(res.cost_final[0]) == pytest.approx(ref[-1, 2], abs=1e-12)
 
 
+@pytest.mark.parametrize(("x0", "a"), [
+    ((1.0, 0.0), 0.0),  # at rest: zero derivative, the heuristic's floor branch (1e-6, then growth)
+    ((0.0, 0.0), 1.0),  # zero state, non-zero derivative: h0 = 1e-6 from the state's side
+    ((0.0, 0.0), 0.0),  # both zero
+])
+def test_dopri5_first_steps_from_rest_follow_scipy(x0, a):
+    """The first-step heuristic's special cases, against scipy on the double integrator ``v' = a``
+    (steps grow tenfold while the error is zero, so the first step decides the count)."""
+    system = DoubleIntegrator(u_max=5.0, x_max=(50.0, 50.0))
+    res = simulate(system, ConstantControl([a]), torch.tensor([x0], dtype=F64), 3.0, check_box=False)
+    sol = solve_ivp(lambda t, y: np.array([y[1], a]), (0.0, 3.0), np.array(x0), method="RK45", rtol=1e-8,
+                    atol=1e-9)
+    assert sol.success
+    assert int(res.n_steps[0]) == len(sol.t) - 1 and int(res.n_fev[0]) == sol.nfev
+    np.testing.assert_allclose(res.x_final[0].numpy(), sol.y[:, -1], rtol=0, atol=1e-12)
+
+
 def _rk4_reference(f, x0, h, n):
     """Classical RK4 for ``xdot = f(t, x)`` with fixed step ``h`` for ``n`` steps; returns the step
     ends and the derivatives there."""
