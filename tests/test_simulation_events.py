@@ -125,8 +125,14 @@ def test_finals_counters_and_an_absent_running_cost():
     K = torch.tensor([[-0.5, 0.0]], dtype=F64)  # p'' = p / 2, unstable: some rows leave the box at different times
     policy = LinearFeedback(K, [0.0, 0.0], [0.0])
     x0 = torch.tensor([[1.0, 0.0], [0.2, 0.1], [-0.1, 0.0]], dtype=F64)
-    res = simulate(system, policy, x0, torch.tensor([8.0, 8.0, 1.0], dtype=F64))
+    t_final = torch.tensor([8.0, 8.0, 1.0], dtype=F64)
+    res = simulate(system, policy, x0, t_final)
     assert res.event == ["left_box", "left_box", "horizon"]
+    # the default grid is (0, t_final) per row: the start, and the final state where the horizon ends it
+    assert torch.equal(res.t, torch.stack([torch.zeros(3, dtype=F64), t_final], -1))
+    assert torch.equal(res.x[:, 0], x0)
+    torch.testing.assert_close(res.x[2, 1], res.x_final[2], rtol=0, atol=1e-14)  # dense output at s = 1
+    assert torch.isnan(res.x[:2, 1]).all()  # the others ended before their horizon
     assert len(set(res.event_time.tolist())) == 3
     # the control at the final state, through the policy
     torch.testing.assert_close(res.u_final, -res.x_final @ K.T, rtol=0, atol=1e-14)
