@@ -41,7 +41,7 @@ strategies:
     seed: null
     name: halton
 data_filter: null
-budget: 60
+budget: 100
 points_per_trajectory: 40
 point_spacing: uniform
 max_failures: null
