@@ -39,7 +39,7 @@ strategies:
     nu_max: 0.7
     name: uniform_ball
 data_filter: null
-budget: 60
+budget: 100
 points_per_trajectory: 40
 point_spacing: uniform
 max_failures: null
