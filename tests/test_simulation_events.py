@@ -43,21 +43,24 @@ class Tripwire(Policy):
 
 
 class TwoStage(Policy):
-    """``u = 0``; at ``t = 1`` rows with ``p > 0`` fail, the others go to mode 1, whose guard holds at
-    once, so that they move on to mode 2 in the same instant (where the guard is off).  The one
-    auxiliary state counts a row's transitions."""
+    """``u = 0``; at ``t = 1`` rows with ``p > 0`` fail, the others go to mode 1, whose guard (on the
+    auxiliary count) holds at once, so that they move on to mode 2 in the same instant (where the
+    guard is off).  Auxiliary states: the number of transitions and the time of the last one."""
 
-    n_u, n_aux = 1, 1
+    n_u, n_aux = 1, 2
 
     def control(self, t, x, aux, mode):
         return x.new_zeros(x.shape[0], 1)
 
     def guard(self, t, x, aux, mode):
-        return torch.where(mode < 2, t - 1.0, torch.full_like(t, -1.0))
+        off = torch.full_like(t, -1.0)
+        return torch.where(mode == 0, t - 1.0, torch.where(mode == 1, aux[:, 0] - 0.5, off))
 
     def transition(self, t, x, aux, mode, fired):
         failed = fired & (mode == 0) & (x[:, 0] > 0)
-        return aux + fired.unsqueeze(-1), torch.where(fired & ~failed, mode + 1, mode), failed
+        count = aux[:, 0] + fired
+        when = torch.where(fired, t, aux[:, 1])
+        return torch.stack([count, when], -1), torch.where(fired & ~failed, mode + 1, mode), failed
 
 
 def test_events_at_the_start_follow_box_policy_goal_horizon_priority():
@@ -232,8 +235,11 @@ def test_a_transition_whose_new_mode_fires_at_once_moves_on_while_a_failed_row_s
         assert float(res.event_time[0]) == pytest.approx(1.0, abs=1e-12)
         assert res.mode_final.tolist() == [0, 2]
         assert res.aux_final[:, 0].tolist() == [1.0, 2.0]  # a failed row is not transitioned again
+        torch.testing.assert_close(res.aux_final[:, 1], torch.ones(2, dtype=F64), rtol=0, atol=1e-12)
         if method == "rk4":  # it fails in the step where its guard fired (the 4th: 0.9 -> 1.2)
             assert res.n_steps.tolist() == [4, 8]  # row 1: 0.3, 0.6, 0.9, 1.0 | 1.3, 1.6, 1.9, 2.0
+            # 1 + 4 per step, and row 1's fresh derivative after its (double) transition
+            assert res.n_fev.tolist() == [1 + 4 * 4, 1 + 4 * 8 + 1]
         assert math.isnan(float(res.switch_time[0])) and float(res.switch_time[1]) == pytest.approx(1.0, abs=1e-12)
 
 
