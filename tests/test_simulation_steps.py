@@ -75,6 +75,8 @@ def test_dopri5_with_a_running_cost_keeps_it_under_error_control():
     ((1.0, 0.0), 0.0),  # at rest: zero derivative, the heuristic's floor branch (1e-6, then growth)
     ((0.0, 0.0), 1.0),  # zero state, non-zero derivative: h0 = 1e-6 from the state's side
     ((0.0, 0.0), 0.0),  # both zero
+    ((1e-10, 0.0), 1.0),  # a state below atol: d0 small but above the 1e-5 floor
+    ((1.0, 1e-10), 0.0),  # a derivative below atol: d1 small but above the floor
 ])
 def test_dopri5_first_steps_from_rest_follow_scipy(x0, a):
     """The first-step heuristic's special cases, against scipy on the double integrator ``v' = a``
