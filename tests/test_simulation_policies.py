@@ -260,6 +260,8 @@ def test_a_derivative_that_overflows_the_error_scale_starts_at_scipys_floor_step
     x0 = torch.tensor([[2.0, 0.0], [1.0, 0.0]], dtype=F64)
     res = simulate(system, huge, x0, 1.0, check_box=False)
     assert res.event == ["horizon", "horizon"]
+    # DOPRI5 is exact on the quadratic (zero error, tenfold growth): 1e-6, 1e-5, ..., 0.1, then the rest
+    assert int(res.n_steps[0]) == 7 and int(res.n_rejected[0]) == 0
     np.testing.assert_allclose(res.x_final[0].numpy(), [1e300, 2e300], rtol=1e-12)
     assert float(res.x_final[1, 0]) == pytest.approx(math.cos(1.0), abs=1e-8)  # u = -p: p(t) = cos t
     unbounded = CallablePolicy(lambda t, x: torch.where(x[:, :1] > 1.5, x[:, :1] * 1e300, -x[:, :1]), n_u=1)
