@@ -36,3 +36,15 @@ def box_count(ax) -> int:
 
 def tick_labels(ax) -> list[str]:
     return [t.get_text() for t in ax.get_xticklabels()]
+
+
+@pytest.fixture
+def drawn_figures(monkeypatch):
+    """Like ``saved_figures``, but nothing is rendered or written (for fast tests of what is drawn)."""
+    figures: dict[str, matplotlib.figure.Figure] = {}
+
+    def savefig(self, fname, *args, **kwargs):
+        figures[Path(fname).name] = self
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    return figures

@@ -88,8 +88,11 @@ def evaluate(
     if system_config and system is None:
         raise ConfigError("system_config given without system")
     if system_config:
-        system = {"class_path": system, "init_args": dict(system_config)} if isinstance(system, str) else system
-        if not isinstance(system, dict):
+        if isinstance(system, str):
+            system = {"class_path": system, "init_args": dict(system_config)}
+        elif isinstance(system, dict):  # class_path/init_args: system_config adjusts its arguments
+            system = {**system, "init_args": {**dict(system.get("init_args") or {}), **dict(system_config)}}
+        else:
             raise ConfigError("system_config goes with a system name or class path, not an instance")
     resolved = resolve(policy, system, problem, handover, handover_settings, attempt=attempt, budget=budget,
                        c_in=c_in, c_out=c_out, exit_distance=exit_distance, on_exit=on_exit)
