@@ -44,8 +44,9 @@ class Tripwire(Policy):
 
 class TwoStage(Policy):
     """``u = 0``; at ``t = 1`` rows with ``p > 0`` fail, the others go to mode 1, whose guard (on the
-    auxiliary count) holds at once, so that they move on to mode 2 in the same instant (where the
-    guard is off).  Auxiliary states: the number of transitions and the time of the last one."""
+    auxiliary count) is exactly 0 at once, which fires (``>= 0``), so that they move on to mode 2 in
+    the same instant (where the guard is off).  Auxiliary states: the number of transitions and the
+    time of the last one."""
 
     n_u, n_aux = 1, 2
 
@@ -54,7 +55,7 @@ class TwoStage(Policy):
 
     def guard(self, t, x, aux, mode):
         off = torch.full_like(t, -1.0)
-        return torch.where(mode == 0, t - 1.0, torch.where(mode == 1, aux[:, 0] - 0.5, off))
+        return torch.where(mode == 0, t - 1.0, torch.where(mode == 1, aux[:, 0] - 1.0, off))
 
     def transition(self, t, x, aux, mode, fired):
         failed = fired & (mode == 0) & (x[:, 0] > 0)
