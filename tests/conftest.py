@@ -22,12 +22,22 @@ DATA = os.path.join(os.path.dirname(__file__), "data")
 def pytest_collection_modifyitems(config, items):
     """Under mutmut (``MUTANT_UNDER_TEST`` set; scripts/mutation.sh) the fastest tests run first, by the
     durations mutmut measured (``mutmut-stats.json`` in its working directory): with ``-x`` a mutant
-    that a quick test kills then costs that test, not the slow ones collected before it."""
+    that a quick test kills then costs that test, not the slow ones collected before it.
+
+    ``TORCHTRAJ_MUTATION_MAX_TEST_S`` (optional) leaves out the tests that took longer than that many
+    seconds when a mutant runs (never in mutmut's own clean and timing runs): a quicker, stricter run
+    whose survivors may still be killed by a slow test (check them by hand)."""
     stats = Path("mutmut-stats.json")
     if not os.environ.get("MUTANT_UNDER_TEST") or not stats.is_file():
         return
     duration = json.loads(stats.read_text()).get("duration_by_test", {})
     items.sort(key=lambda item: duration.get(item.nodeid, math.inf))
+    limit = os.environ.get("TORCHTRAJ_MUTATION_MAX_TEST_S")
+    if limit and "__mutmut_" in os.environ["MUTANT_UNDER_TEST"]:
+        keep = [item for item in items if duration.get(item.nodeid, math.inf) <= float(limit)] or items[:1]
+        if len(keep) < len(items):  # at least the fastest test runs: "no tests ran" would count as killed
+            config.hook.pytest_deselected(items=[item for item in items if item not in keep])
+            items[:] = keep
 
 
 @pytest.fixture
