@@ -251,3 +251,14 @@ def test_of_equal_closest_approaches_the_first_is_kept():
     res = simulate(system, ConstantControl([0.0]), torch.tensor([[-1.0, 1.0]], dtype=F64), 2.0, method="rk4",
                    step_size=0.25, goal=[0.125, 1.0], stop_at_goal=False)
     assert float(res.closest_distance[0]) == 0.125 and float(res.closest_time[0]) == 1.0
+
+
+def test_a_guard_exactly_zero_at_a_step_end_fires_there():
+    """RK4 steps of 0.25 end at ``t = 1`` exactly, where TwoStage's guard ``t - 1`` is 0: the event
+    is that step end (``>= 0`` fires), not a point bisected back from the next one."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[1.0, 0.0], [-1.0, 0.0]], dtype=F64)
+    res = simulate(system, TwoStage(), x0, 2.0, method="rk4", step_size=0.25)
+    assert res.event == ["policy_failure", "horizon"] and res.event_time[0].item() == 1.0
+    assert res.aux_final[:, 1].tolist() == [1.0, 1.0] and res.switch_time[1].item() == 1.0
+    assert res.n_steps.tolist() == [4, 8]
