@@ -23,11 +23,23 @@ declare -A GLOB=(
 if [[ "${1:-}" == "--results" ]]; then
   exec "$MUTMUT" results
 fi
+# A mutant that makes a test crawl (a step-size rule broken) outlives mutmut's timeout on this
+# machine: stop workers running longer than MUTATION_HANG_S seconds (they count as killed).
+hang="${MUTATION_HANG_S:-300}"
+(
+  while sleep 20; do
+    ps -eo pid=,etimes=,args= | awk -v lim="$hang" '$3 == "mutmut:" && $2 > lim {print $1, $4}' |
+      while read -r pid name; do echo "stopping hung mutant $name after ${hang} s" >&2; kill -9 "$pid"; done
+  done
+) &
+watchdog=$!
+trap 'kill "$watchdog" 2>/dev/null' EXIT
 packages=("$@")
 [[ ${#packages[@]} -eq 0 ]] && packages=(strategies filters evaluation simulation trajectory)
 for p in "${packages[@]}"; do
   [[ -n "${GLOB[$p]:-}" ]] || { echo "unknown package $p (one of ${!GLOB[*]})" >&2; exit 2; }
   echo "== mutating $p (${GLOB[$p]})"
   OMP_NUM_THREADS=1 TORCHTRAJ_TEST_THREADS=1 nice "$MUTMUT" run --max-children "${MUTATION_JOBS:-2}" "${GLOB[$p]}"
+  "$PYTHON" scripts/mutation_status.py save  # keep the verdicts: a changed test file makes mutmut forget them
 done
 "$MUTMUT" results
