@@ -164,6 +164,9 @@ def test_a_policy_resolves_with_the_systems_problem_and_an_optional_handover(tmp
     assert (from_file.c_in, from_file.c_out, from_file.exit_distance, from_file.on_exit) == \
         (0.2, 0.9, "joints", "switch_back")
     assert resolve(p, system, handover=False, handover_settings={"c_in": 0.1}).closed_loop is p
+    short = resolve_policy(p, system, True, problem={"x_goal": [0.5, 0.0]}, handover_settings={"c_in": 0.1},
+                           c_out=0.5)  # resolve_policy passes everything on
+    assert short.pi.x_goal.tolist() == [0.5, 0.0] and (short.c_in, short.c_out) == (0.1, 0.5)
     switched = Handover().build(system, p)
     again = resolve(switched, system, handover=True, c_in=0.05)
     assert again.closed_loop is switched and again.handover is None  # already switched: kept as given

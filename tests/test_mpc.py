@@ -170,3 +170,11 @@ def test_summarize_ceiling_by_hand():
                        "events": {"horizon": 1, "left_box": 1, "reached_goal": 1}, "max_final_distance": 0.5}
     with pytest.raises(ConfigError, match="no MPC results"):
         summarize_ceiling([])
+
+
+def test_the_default_sampling_period_and_horizon():
+    system, problem = _di()
+    r = mpc_rollout(system, problem, ScriptedSolver(control=np.zeros_like), [1.0, 0.0])
+    assert r.solves == 75 and r.event == "horizon"  # 1.5 s in samples of 0.02 s
+    np.testing.assert_allclose(np.diff(r.t), 0.02, atol=1e-12)
+    assert r.t[-1] == pytest.approx(1.5, abs=1e-12)
