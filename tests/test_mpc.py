@@ -178,3 +178,12 @@ def test_the_default_sampling_period_and_horizon():
     assert r.solves == 75 and r.event == "horizon"  # 1.5 s in samples of 0.02 s
     np.testing.assert_allclose(np.diff(r.t), 0.02, atol=1e-12)
     assert r.t[-1] == pytest.approx(1.5, abs=1e-12)
+
+
+def test_a_failed_first_solve_applies_the_warm_start_from_its_beginning_and_integer_starts_work():
+    system, problem = _di()
+    warm = ScriptedSolver().solve([1.0, 0.0])  # u(s) = s
+    r = mpc_rollout(system, problem, ScriptedSolver([False, False]), [1, 0], period=0.25, horizon=0.5,
+                    warm_start=warm)
+    assert (r.solves, r.failed_solves, r.event) == (2, 2, "horizon") and r.x.dtype == np.float64
+    np.testing.assert_allclose(r.x, np.stack([1 + r.t ** 3 / 6, r.t ** 2 / 2], -1), atol=1e-10)
