@@ -8,7 +8,7 @@ from torchtraj.errors import ConfigError
 from torchtraj.evaluation.mpc import MPCResult, mpc_ceiling, mpc_rollout, summarize_ceiling
 from torchtraj.ocp import DirectCollocation
 from torchtraj.ocp.trajectory import Trajectory
-from torchtraj.systems import DoubleIntegrator
+from torchtraj.systems import Box, DoubleIntegrator, ManutecR3
 
 
 def test_mpc_on_the_double_integrator_reaches_the_goal_and_tracks_the_open_loop_optimum():
@@ -54,9 +54,9 @@ class ScriptedSolver:
         k = len(self.calls) - 1
         if k < len(self.outcomes) and not self.outcomes[k]:
             return Trajectory.failed(x, 1, "scripted failure")
-        t = np.linspace(0.0, self.t_f, 201)
-        return Trajectory(t=t, x=np.zeros((201, 2)), u=np.asarray(self.control(t), float).reshape(-1, 1),
-                          costate=np.zeros((201, 2)), x_start=np.array(x), final_time=self.t_f, cost=self.t_f,
+        t, n_x = np.linspace(0.0, self.t_f, 201), len(x)
+        return Trajectory(t=t, x=np.zeros((201, n_x)), u=np.asarray(self.control(t), float).reshape(201, -1),
+                          costate=np.zeros((201, n_x)), x_start=np.array(x), final_time=self.t_f, cost=self.t_f,
                           success=True, status="scripted")
 
 
@@ -132,6 +132,9 @@ def test_goal_ball_success_threshold_and_tolerances_are_passed_on():
     wavy = ScriptedSolver(control=lambda s: np.sin(7 * s))
     tight = mpc_rollout(system, problem, wavy, [1.0, 0.0], period=0.5, horizon=1.0)
     loose = mpc_rollout(system, problem, wavy, [1.0, 0.0], period=0.5, horizon=1.0, rtol=1e-2, atol=1e-2)
+    for one in ({"rtol": 1e-2}, {"atol": 1e-2}):  # each tolerance on its own reaches the simulation
+        alone = mpc_rollout(system, problem, wavy, [1.0, 0.0], period=0.5, horizon=1.0, **one)
+        assert abs(tight.x[-1, 1] - alone.x[-1, 1]) > 1e-9, one
     plan = wavy.solve([1.0, 0.0])  # re-planned at 0.5: v(1) = 2 int_0^0.5 u(s) ds of the plan's interpolant
     v = 2 * quad(lambda s: float(plan.control_at(s)[0]), 0.0, 0.5, epsabs=1e-13, limit=200)[0]
     assert v == pytest.approx(2 * (1 - np.cos(3.5)) / 7, abs=1e-5)
@@ -187,3 +190,22 @@ def test_a_failed_first_solve_applies_the_warm_start_from_its_beginning_and_inte
                     warm_start=warm)
     assert (r.solves, r.failed_solves, r.event) == (2, 2, "horizon") and r.x.dtype == np.float64
     np.testing.assert_allclose(r.x, np.stack([1 + r.t ** 3 / 6, r.t ** 2 / 2], -1), atol=1e-10)
+
+
+def test_the_problems_boxes_bound_the_applied_control_and_the_state():
+    system, problem = _di()
+    r = mpc_rollout(system, problem, ScriptedSolver(control=lambda s: np.full_like(s, 2.0)), [1.0, 0.0],
+                    period=0.25, horizon=0.5)
+    np.testing.assert_allclose(r.x[-1], [1 + 0.5 ** 2 / 2, 0.5], atol=1e-10)  # u = 2 clipped to 1
+    narrow = problem.replace(state_box=Box([-1.2, -3.0], [1.2, 3.0]))  # p leaves 1.2 * 1.05 = 1.26
+    r = mpc_rollout(system, narrow, ScriptedSolver(control=np.ones_like), [1.0, 0.0], period=0.5, horizon=1.0)
+    assert r.event == "left_box" and r.t[-1] == pytest.approx(np.sqrt(2 * 0.26), abs=1e-6)
+
+
+def test_mpc_with_several_controls_on_the_manutec_r3():
+    system = ManutecR3()
+    problem = system.point_to_point()
+    hold = ScriptedSolver(control=lambda s: np.tile(problem.u_goal, (len(s), 1)))
+    r = mpc_rollout(system, problem, hold, problem.x_goal + 0.01, period=0.01, horizon=0.02)
+    assert r.x.shape == (3, 6) and r.event == "horizon" and r.solves == 2
+    assert np.abs(r.x[-1] - r.x[0]).max() < 1e-2
