@@ -1,0 +1,86 @@
+"""``learning_curve`` on a tiny run: each budget is ``evaluate`` of the run's approximator after that
+many trajectories, the table is read from those evaluations, and what is there already is reused."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+from approximators import ExactGP
+from tests.figures import drawn_figures  # noqa: F401 (fixture)
+from torchtraj import experiment
+from torchtraj.errors import ConfigError
+from torchtraj.evaluation import evaluate, learning_curve
+from torchtraj.learning import HermiteSimpson, LearningLoop
+from torchtraj.strategies import HaltonStrategy
+from torchtraj.systems import DoubleIntegrator
+
+FAST = {"limit": 2, "n_grid": 11, "nmse_points": 5, "rtol": 1e-5, "atol": 1e-6, "n_plot": 0}
+
+
+@pytest.fixture(scope="module")
+def run_and_testset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("curve")
+    solver = HermiteSimpson(intervals=8)
+    experiment.make_testset(DoubleIntegrator(), root / "testset", n_per_group=1, executor="serial", progress=False,
+                            solver=solver)
+    LearningLoop(DoubleIntegrator(), ExactGP(max_iter=5, warm_max_iter=3), HaltonStrategy(mu=0.3), root / "tiny",
+                 solver=solver, budget=2, points_per_trajectory=8, progress=False, logger=None).run()
+    return root / "tiny", root / "testset"
+
+
+def test_each_budget_is_the_evaluation_of_the_approximator_after_it(tmp_path, run_and_testset, drawn_figures):  # noqa: F811
+    run, testset = run_and_testset
+    table, path = learning_curve(run, testset, [2, 1, 2], tmp_path / "c", metric="reached", **FAST)
+    assert path == tmp_path / "c" / "learning_curve.png"
+    assert list(table.columns) == ["scenario", "approximator", "seed", "budget", "n", "success", "reached",
+                                   "median_final_distance"]
+    assert list(table["budget"]) == [1, 2] and set(table["scenario"]) == {"tiny"}
+    assert set(table["approximator"]) == {"ExactGP"} and set(table["seed"]) == {0}
+    for k, row in table.set_index("budget").iterrows():
+        evaluate(str(run), testset, tmp_path / f"direct_{k}", budget=k, progress=False, **FAST)
+        direct = pd.read_csv(tmp_path / f"direct_{k}" / "per_trajectory.csv")
+        assert row["n"] == len(direct) == 2
+        assert row["success"] == 100.0 * direct["success"].mean()
+        assert row["reached"] == 100.0 * direct["reached"].mean()
+        assert row["median_final_distance"] == direct["final_distance"].median()
+        written = json.loads((tmp_path / "c" / f"budget_{k}" / "summary.json").read_text())["settings"]
+        assert (written["budget"], written["label"], written["n_grid"], written["handover"]) == \
+            (k, f"tiny, {k} trajectories", 11, False)
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "c" / "learning_curve.csv"), table)
+    figure = drawn_figures["learning_curve.png"]
+    assert figure.axes[0].get_ylabel() == "reached 1e-3 [% of test starts]"  # the metric asked for
+    assert figure.get_suptitle() == "tiny: closed-loop reached on 2 test starts"
+    assert [list(line.get_xdata()) for line in figure.axes[0].get_lines()] == [[1, 2]]
+
+
+def test_evaluations_are_reused_for_the_same_test_set_only(tmp_path, run_and_testset, drawn_figures):  # noqa: F811
+    run, testset = run_and_testset
+    out = tmp_path / "c"
+    first, _ = learning_curve(run, testset, [1], out, label="mine", handover=True, **FAST)
+    summary = out / "budget_1" / "summary.json"
+    settings = json.loads(summary.read_text())["settings"]
+    assert settings["handover"] is True and settings["label"] == "mine, 1 trajectories"
+    assert list(first["scenario"]) == ["mine"]
+    stamp = summary.stat().st_mtime_ns
+    again, _ = learning_curve(run, testset, [1], out, label="mine", handover=True, **FAST)
+    assert summary.stat().st_mtime_ns == stamp and again.equals(first)
+    moved = tmp_path / "copy"
+    shutil.copytree(testset, moved)  # another test set: evaluated again
+    learning_curve(run, moved, [1], out, label="mine", **FAST)
+    assert summary.stat().st_mtime_ns != stamp
+    assert json.loads(summary.read_text())["settings"]["testset"] == str(moved)
+
+
+def test_default_output_folder_and_bad_budgets(run_and_testset, drawn_figures):  # noqa: F811
+    run, testset = run_and_testset
+    table, path = learning_curve(run, testset, [1], **FAST)
+    assert path == run / "learning_curve" / "learning_curve.png" and list(table["budget"]) == [1]
+    assert (run / "learning_curve" / "budget_1" / "per_trajectory.csv").is_file()
+    with pytest.raises(ConfigError, match="at least one budget"):
+        learning_curve(run, testset, [])
+    with pytest.raises(ConfigError, match="never reached"):
+        learning_curve(run, testset, [3])
