@@ -209,3 +209,15 @@ def test_mpc_with_several_controls_on_the_manutec_r3():
     r = mpc_rollout(system, problem, hold, problem.x_goal + 0.01, period=0.01, horizon=0.02)
     assert r.x.shape == (3, 6) and r.event == "horizon" and r.solves == 2
     assert np.abs(r.x[-1] - r.x[0]).max() < 1e-2
+
+
+def test_a_numerical_failure_of_the_simulation_ends_the_run_as_no_success():
+    """A finite control so large that the state overflows: DOPRI5 rejects every step until the step
+    size underflows (a segment that never advances would otherwise be simulated again and again)."""
+    system, problem = _di()
+    huge = 1e308
+    unbounded = problem.replace(control_box=Box([-huge], [huge]))
+    r = mpc_rollout(system, unbounded, ScriptedSolver(control=lambda s: np.full_like(s, huge)), [0.05, 0.0],
+                    period=0.25, horizon=1.0)
+    assert r.event == "step_size_underflow" and r.solves == 1
+    assert not r.success and not r.reached and r.final_distance == pytest.approx(0.05)

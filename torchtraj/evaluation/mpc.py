@@ -45,7 +45,8 @@ def mpc_rollout(system, problem, solver, x_start, *, period: float = 0.02, horiz
 
     ``solver``: a :class:`~torchtraj.ocp.DirectCollocation` for ``problem``.  A failed solve keeps
     applying the previous solution's control (shifted in time); the run ends at the goal ball
-    ``reach_tol``, on leaving the widened state box, or at the horizon.
+    ``reach_tol``, on leaving the widened state box, on a numerical failure of the simulation
+    (``step_size_underflow``, ``non_finite``, ``max_steps``: no success), or at the horizon.
     """
     if not (period > 0 and horizon > 0):
         raise ConfigError(f"need period > 0 and horizon > 0, got {period}, {horizon}")
@@ -80,13 +81,13 @@ def mpc_rollout(system, problem, solver, x_start, *, period: float = 0.02, horiz
         t += float(res.event_time[0])
         ts.append(t)
         xs.append(x.copy())
-        if res.event[0] in ("left_box", "reached_goal", "non_finite"):
+        if res.event[0] != "horizon":  # the goal, the box or a numerical failure ends the run
             event = res.event[0]
             break
     xs_arr = np.stack(xs)
     d = np.linalg.norm(xs_arr - goal, axis=1)
     k = int(np.argmin(d))
-    failed_run = event in ("left_box", "non_finite", "solve_failed")
+    failed_run = event not in ("horizon", "reached_goal")
     return MPCResult(np.asarray(ts), xs_arr, event, float(d[k]), float(ts[k]),
                      bool(d[k] < c_succ) and not failed_run, bool(d[k] < reach_tol * (1 + 1e-9)) and not failed_run,
                      solves, failed)
