@@ -113,6 +113,9 @@ def _entry_module(tmp_path, monkeypatch):
         "from tests.test_glue_evaluation_run import policy, _Approx\n"
         "POLICY = policy()\n"
         "APPROX = _Approx()\n"
+        "from torchtraj.policy import TrainedPolicy\n"
+        "from torchtraj.systems import DoubleIntegrator\n"
+        "TRAINED = TrainedPolicy(APPROX, DoubleIntegrator(), DoubleIntegrator().point_to_point())\n"
         "calls = []\n"
         "def make():\n"
         "    calls.append(1)\n"
@@ -134,6 +137,8 @@ def test_entry_points_call_factories_only(tmp_path, monkeypatch):
     assert resolve_policy("entry_mod:NS.inner.make", system) is mod.POLICY and mod.calls == [1, 1]
     learned = resolve_policy("entry_mod:APPROX", system)
     assert isinstance(learned, LearnedPolicy) and learned.approximator is mod.APPROX
+    trained = resolve_policy("entry_mod:TRAINED")  # callable, but a trained policy: not a factory either
+    assert isinstance(trained, LearnedPolicy) and trained.approximator is mod.APPROX
     resolved = resolve("entry_mod:make", system)
     assert resolved.source == "entry_mod:make" and resolved.handover is None
     with pytest.raises(ConfigError, match="entry_mod.*has no attribute 'NS.missing'"):

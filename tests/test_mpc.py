@@ -129,6 +129,11 @@ def test_goal_ball_success_threshold_and_tolerances_are_passed_on():
     assert r.final_distance == pytest.approx(5e-4)
     r = mpc_rollout(system, problem, hold, [5e-4, 0.0], reach_tol=1e-4, c_succ=1e-4, horizon=0.1)
     assert not r.success
+    r = mpc_rollout(system, problem, hold, [1.5e-3, 0.0], horizon=0.1)  # outside the default 1e-3 ball
+    assert (r.event, r.reached, r.success) == ("horizon", False, True)
+    offset = problem.replace(x_goal=[0.5, 0.0])
+    r = mpc_rollout(system, offset, hold, [0.6, 0.0], horizon=0.1)
+    assert r.final_distance == pytest.approx(0.1) and r.success and not r.reached  # distance to the goal
     wavy = ScriptedSolver(control=lambda s: np.sin(7 * s))
     tight = mpc_rollout(system, problem, wavy, [1.0, 0.0], period=0.5, horizon=1.0)
     loose = mpc_rollout(system, problem, wavy, [1.0, 0.0], period=0.5, horizon=1.0, rtol=1e-2, atol=1e-2)
@@ -200,6 +205,10 @@ def test_the_problems_boxes_bound_the_applied_control_and_the_state():
     narrow = problem.replace(state_box=Box([-1.2, -3.0], [1.2, 3.0]))  # p leaves 1.2 * 1.05 = 1.26
     r = mpc_rollout(system, narrow, ScriptedSolver(control=np.ones_like), [1.0, 0.0], period=0.5, horizon=1.0)
     assert r.event == "left_box" and r.t[-1] == pytest.approx(np.sqrt(2 * 0.26), abs=1e-6)
+    tight = problem.replace(state_box=Box([-0.1, -3.0], [0.1, 3.0]))
+    r = mpc_rollout(system, tight, ScriptedSolver(control=np.ones_like), [0.05, 0.0], period=0.5, horizon=1.0)
+    assert r.event == "left_box" and r.final_distance == pytest.approx(0.05)
+    assert not r.success and not r.reached  # close to the goal, but it left the box
 
 
 def test_mpc_with_several_controls_on_the_manutec_r3():
