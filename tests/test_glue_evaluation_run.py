@@ -343,11 +343,12 @@ def test_evaluate_builds_the_system_from_system_config(tmp_path, store, drawn_fi
     expected = evaluate_cases(policy(), load_testset(store), wide, progress=False, n_grid=21)[0]
     assert not expected.equals(evaluate_cases(policy(), load_testset(store), DoubleIntegrator(), progress=False,
                                               n_grid=21)[0])
-    for system in ("double_integrator", {"class_path": "double_integrator", "init_args": {"x_max": [9.0, 9.0]}}):
+    given = {"class_path": "double_integrator", "init_args": {"x_max": [9.0, 9.0], "u_max": 0.9}}
+    for system, built in (("double_integrator", wide), (given, DoubleIntegrator(u_max=0.9, x_max=(7.0, 4.0)))):
         summary = evaluate(policy(), store.root, tmp_path / "o", system=system, system_config={"x_max": [7.0, 4.0]},
-                           n_grid=21, n_plot=0, progress=False)
-        assert summary["settings"]["system"] == json.loads(json.dumps(system_spec(wide)))
-        assert summary["settings"]["problem"] == json.loads(json.dumps(wide.point_to_point().to_dict()))
+                           n_grid=21, n_plot=0, progress=False)  # system_config adjusts a dict's init_args
+        assert summary["settings"]["system"] == json.loads(json.dumps(system_spec(built)))
+        assert summary["settings"]["problem"] == json.loads(json.dumps(built.point_to_point().to_dict()))
         pd.testing.assert_frame_equal(_table(tmp_path, "o"), as_written(expected), check_exact=True)
     with pytest.raises(ConfigError, match="system_config given without system"):
         evaluate(policy(), store.root, tmp_path / "x", system_config={"u_max": 0.3})
@@ -368,7 +369,15 @@ def test_evaluate_records_the_entry_point_and_the_problem_override(tmp_path, sto
     assert summary["settings"]["policy"] == "entry_mod:make"
     assert summary["settings"]["problem"] == json.loads(json.dumps(moved.to_dict()))
     pd.testing.assert_frame_equal(_table(tmp_path, "o"), as_written(expected), check_exact=True)
-    with pytest.raises(ConfigError, match="not one"):
-        evaluate("entry_mod:make", store.root, tmp_path / "x", system="double_integrator", budget=2)
+    for kw in ({"budget": 2}, {"attempt": 1}):
+        with pytest.raises(ConfigError, match="not one"):
+            evaluate("entry_mod:make", store.root, tmp_path / "x", system="double_integrator", **kw)
+    deep = tmp_path / "a" / "b" / "c"  # made with its parents; hand-over settings from a dict
+    summary = evaluate(policy(), store.root, deep, system="double_integrator", handover=True,
+                       handover_settings={"c_in": 0.25, "exit_distance": "joints"}, c_out=0.7, n_grid=21,
+                       n_plot=0, progress=False)
+    assert (deep / "per_trajectory.csv").is_file()
+    assert summary["settings"]["handover_settings"] == Handover(c_in=0.25, c_out=0.7, exit_distance="joints",
+                                                               joint_indices=[0]).to_dict()
     with pytest.raises(StoreError, match="not a trajectory store"):
         evaluate(policy(), tmp_path, tmp_path / "x", system="double_integrator")
