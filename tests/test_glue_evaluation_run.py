@@ -300,8 +300,9 @@ def test_evaluate_simulates_what_evaluate_cases_does_with_every_setting(tmp_path
 def test_evaluate_limit_label_batches_and_the_figures_it_draws(tmp_path, store, drawn_figures):  # noqa: F811
     system = DoubleIntegrator()
     full = evaluate_cases(policy(), load_testset(store), system, progress=False, n_grid=51, batch_size=1)[0]
-    summary = evaluate(policy(), store.root, tmp_path / "o", system="double_integrator", n_grid=51, limit=2,
-                       n_plot=0, label="mine", progress=False, batch_size=1)
+    summary = evaluate(policy(), store.root, tmp_path / "o", system="double_integrator", n_grid=np.int64(51),
+                       limit=2, n_plot=0, label="mine", progress=False, batch_size=1)  # numpy numbers from a script
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["settings"]["n_grid"] == 51
     written = _table(tmp_path, "o")
     pd.testing.assert_frame_equal(written, as_written(full.iloc[:2]), check_exact=True)
     assert summary["settings"]["n_cases"] == 2 and summary["settings"]["label"] == "mine"
