@@ -70,13 +70,28 @@ def test_load_testset_groups_and_distances_from_meta_then_settings_then_defaults
     store.write("b", reference([0.0, 0.4], settings={"group": "from_settings", "distance": 0.4}))
     store.write("c", reference([0.1, 0.1]))
     store.write("d_failed", Trajectory.failed([1.0, 0.0], 1, "Infeasible_Problem_Detected"))
+    store.write("c2_two_points", reference([0.3, 0.0], n=2))  # the fewest a reference can have
     one = reference([0.2, 0.0], n=2)
     store.write("e_one_point", Trajectory(**{**one.__dict__, "t": one.t[:1], "x": one.x[:1], "u": one.u[:1],
                                               "costate": one.costate[:1]}))
-    for source in (tmp_path / "s", str(tmp_path / "s"), store):
+    class Plain:  # a store-like object without per-key metadata
+        def load_all(self):
+            raise AssertionError("not used")
+
+        def keys(self):
+            return store.keys()
+
+        def read(self, key):
+            return store.read(key)
+
+    for source in (tmp_path / "s", str(tmp_path / "s"), store, Plain()):
         cases = load_testset(source)
-        assert [c.key for c in cases] == ["a", "b", "c"]  # failed and one-point references dropped
-        assert [c.group for c in cases] == ["3", "from_settings", "all"]
+        assert [c.key for c in cases] == ["a", "b", "c", "c2_two_points"]  # failed and one-point ones dropped
+        groups = ["3", "from_settings", "all", "all"] if not isinstance(source, Plain) else \
+            ["ignored", "from_settings", "all", "all"]
+        assert [c.group for c in cases] == groups
+        if isinstance(source, Plain):
+            continue
         assert cases[0].distance == 0.5 and cases[1].distance == 0.4 and math.isnan(cases[2].distance)
         assert all(isinstance(c.distance, float) for c in cases)
         np.testing.assert_array_equal(cases[1].trajectory.x, reference([0.0, 0.4]).x)
@@ -162,8 +177,10 @@ def test_a_policy_resolves_with_the_systems_problem_and_an_optional_handover(tmp
     assert (closed.c_in, closed.c_out, closed.on_exit, closed.exit_distance) == (0.1, 0.5, "fail", "state")
     assert closed.pi.x_goal.tolist() == [0.5, 0.0] and moved.problem.x_goal.tolist() == [0.5, 0.0]
     assert moved.handover.to_dict() == Handover(c_in=0.1, c_out=0.5, joint_indices=[0]).to_dict()
-    defaults = resolve(p, system, handover=True).closed_loop  # c_in 3 % of the position half-width, c_out 4x
-    assert (defaults.c_in, defaults.c_out) == pytest.approx((0.15, 0.6))
+    defaults = resolve(p, system, handover=True)  # c_in 3 % of the position half-width, c_out 4x
+    assert (defaults.closed_loop.c_in, defaults.closed_loop.c_out) == pytest.approx((0.15, 0.6))
+    assert (defaults.handover.c_in, defaults.handover.c_out) == pytest.approx((0.15, 0.6))  # recorded as built
+    assert defaults.handover.joint_indices == [0]
     (tmp_path / "h.yaml").write_text("c_in: 0.2\nexit_distance: joints\non_exit: switch_back\n")
     from_file = resolve(p, system, handover=True, handover_settings=tmp_path / "h.yaml", c_out=0.9).closed_loop
     assert (from_file.c_in, from_file.c_out, from_file.exit_distance, from_file.on_exit) == \
@@ -191,13 +208,14 @@ def test_an_approximator_needs_the_system_and_becomes_the_clipped_learned_policy
     assert isinstance(switched.closed_loop, SwitchedPolicy)
     assert (switched.closed_loop.c_in, switched.closed_loop.c_out) == (0.1, 0.3)
     assert (switched.handover.c_in, switched.handover.c_out) == (0.1, 0.3)
-    with pytest.raises(ConfigError, match=r"unknown hand-over setting\(s\) \['c_inn'\]"):
-        resolve(approx, system, handover=True, c_inn=0.1)
+    for handover in (True, False):  # refused even where it would be ignored
+        with pytest.raises(ConfigError, match=r"unknown hand-over setting\(s\) \['c_inn'\]"):
+            resolve(approx, system, handover=handover, c_inn=0.1)
     with pytest.raises(ConfigError, match="cannot make a policy from a object"):
         resolve(object(), system)
 
 
-def test_a_trained_policy_takes_overrides_of_its_system_problem_and_settings():
+def test_a_trained_policy_takes_overrides_of_its_system_problem_and_settings(tmp_path):
     system, approx = DoubleIntegrator(), _Approx()
     trained = TrainedPolicy(approx, system, system.point_to_point(), {"c_in": 0.1, "c_out": 0.4})
     same = resolve(trained)
@@ -205,6 +223,9 @@ def test_a_trained_policy_takes_overrides_of_its_system_problem_and_settings():
     assert same.closed_loop.approximator is approx
     merged = resolve(trained, handover=True, handover_settings={"c_out": 0.7})
     assert (merged.closed_loop.c_in, merged.closed_loop.c_out) == (0.1, 0.7)  # a dict adjusts the run's
+    (tmp_path / "h.yaml").write_text("c_out: 0.9\n")
+    from_file = resolve(trained, handover=True, handover_settings=tmp_path / "h.yaml")
+    assert (from_file.closed_loop.c_in, from_file.closed_loop.c_out) == (0.1, 0.9)  # a YAML file adjusts it too
     replaced = resolve(trained, handover=True, handover_settings=Handover(c_out=0.8))
     assert replaced.closed_loop.c_in == pytest.approx(0.15) and replaced.closed_loop.c_out == 0.8  # replaces
     wider = resolve(trained, DoubleIntegrator(u_max=2.0), {"x_goal": [0.2, 0.0]}, handover=True, c_in=0.05)

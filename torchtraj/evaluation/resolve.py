@@ -17,6 +17,7 @@ from torchtraj.errors import ConfigError
 from torchtraj.policy import TrainedPolicy, _resolve_problem, _resolve_system, load_policy
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation import Handover, Policy, SwitchedPolicy
+from torchtraj.simulation.handover import read_settings_file
 from torchtraj.systems import ControlSystem, as_system
 
 __all__ = ["ResolvedPolicy", "load_entry_point", "resolve", "resolve_policy"]
@@ -58,8 +59,13 @@ def load_entry_point(spec: str):
 
 
 def _settings(handover: Handover | dict | str | None) -> Handover | dict | None:
-    """Hand-over settings given as an object, a dict, or the path of a YAML file of them."""
-    return Handover.from_dict(handover) if isinstance(handover, (str, os.PathLike)) else handover
+    """Hand-over settings given as an object, a dict, or the path of a YAML file of them (read as the
+    dict it holds: like a dict, it adjusts a run's settings; its keys are checked here)."""
+    if not isinstance(handover, (str, os.PathLike)):
+        return handover
+    data = read_settings_file(handover)
+    Handover.from_dict(data)  # unknown keys or values are an error now, naming the file's settings
+    return data
 
 
 def resolve(policy, system=None, problem=None, handover: bool = False,
@@ -69,7 +75,8 @@ def resolve(policy, system=None, problem=None, handover: bool = False,
     closed loop an evaluation simulates.
 
     ``system`` / ``problem`` override the run's (or give them, for a policy without a run);
-    ``handover_settings`` (a :class:`Handover`, a dict or a YAML path) and ``overrides`` (``c_in``,
+    ``handover_settings`` (a :class:`Handover` replaces the run's settings; a dict or a YAML path of
+    them adjusts them) and ``overrides`` (``c_in``,
     ``c_out``, ``exit_distance``, ``on_exit``, ``Q_x``, ...; ``None`` means "the run's") adjust the hand-over.
     ``attempt`` / ``budget`` pick an earlier approximator of a run directory (see :func:`torchtraj.load_policy`).
     """

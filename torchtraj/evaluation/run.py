@@ -64,8 +64,8 @@ def evaluate(
             another system class than the run's is a ConfigError.
         problem: overrides of the run's problem (or of the system's default problem).
         handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
-        handover_settings: hand-over settings (a dict or a YAML file; default: the run's, else scaled
-            to the system); ``c_in``, ``c_out``, ``exit_distance`` (``"state"``, the paper:
+        handover_settings: hand-over settings (a dict or a YAML file of them adjusts the run's; default:
+            the run's, else scaled to the system); ``c_in``, ``c_out``, ``exit_distance`` (``"state"``, the paper:
             ``||x - x_goal|| > c_out`` ends the run, or ``"joints"``) and ``on_exit`` (``"fail"`` or
             ``"switch_back"``) override single settings.
         c_succ: success threshold; reach_tol: goal ball.

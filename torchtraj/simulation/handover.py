@@ -23,7 +23,7 @@ from torchtraj.errors import ConfigError
 from torchtraj.simulation.lqr import _half_widths, design_lqr_pi, position_indices
 from torchtraj.simulation.policies import Policy, SwitchedPolicy
 
-__all__ = ["Handover"]
+__all__ = ["Handover", "read_settings_file"]
 
 Weights = float | list[float] | list[list[float]] | None
 
@@ -63,7 +63,7 @@ class Handover:
         if isinstance(data, Handover):
             return data
         if isinstance(data, (str, os.PathLike)):
-            data = _read_yaml(data)
+            data = read_settings_file(data)
         data = dict(data or {})
         unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
@@ -99,7 +99,8 @@ class Handover:
                               exit_distance=self.exit_distance)
 
 
-def _read_yaml(path) -> dict:
+def read_settings_file(path) -> dict:
+    """The mapping of hand-over settings in the YAML file at ``path`` (only the keys it names)."""
     import yaml
 
     path = Path(path)
