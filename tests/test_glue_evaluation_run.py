@@ -176,6 +176,8 @@ def test_a_policy_resolves_with_the_systems_problem_and_an_optional_handover(tmp
     assert isinstance(closed, SwitchedPolicy) and closed.learned is p
     assert (closed.c_in, closed.c_out, closed.on_exit, closed.exit_distance) == (0.1, 0.5, "fail", "state")
     assert closed.pi.x_goal.tolist() == [0.5, 0.0] and moved.problem.x_goal.tolist() == [0.5, 0.0]
+    held = resolve(p, system, problem={"u_goal": [0.3]}, handover=True).closed_loop
+    assert held.pi.u_goal.tolist() == [0.3]  # the PI controller is designed at the problem's goal control
     assert moved.handover.to_dict() == Handover(c_in=0.1, c_out=0.5, joint_indices=[0]).to_dict()
     defaults = resolve(p, system, handover=True)  # c_in 3 % of the position half-width, c_out 4x
     assert (defaults.closed_loop.c_in, defaults.closed_loop.c_out) == pytest.approx((0.15, 0.6))

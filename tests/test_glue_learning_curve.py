@@ -8,6 +8,7 @@ import shutil
 
 import pandas as pd
 import pytest
+import torch
 
 from approximators import ExactGP
 from tests.figures import drawn_figures  # noqa: F401 (fixture)
@@ -84,3 +85,30 @@ def test_default_output_folder_and_bad_budgets(run_and_testset, drawn_figures): 
         learning_curve(run, testset, [])
     with pytest.raises(ConfigError, match="never reached"):
         learning_curve(run, testset, [3])
+
+
+def test_a_run_directory_resolves_with_its_own_settings_and_overrides(run_and_testset, tmp_path):
+    from torchtraj.evaluation.resolve import resolve
+    from torchtraj.policy import TrainedPolicy, load_policy
+    from torchtraj.simulation import LearnedPolicy, SwitchedPolicy
+
+    run, _ = run_and_testset
+    resolved = resolve(str(run))
+    assert resolved.source == str(run) and isinstance(resolved.closed_loop, LearnedPolicy)
+    assert isinstance(resolved.system, DoubleIntegrator) and resolved.handover is None
+    x = torch.tensor([[0.5, -0.2], [1.0, 0.3]], dtype=torch.float64)
+    final = load_policy(run)
+    assert isinstance(final, TrainedPolicy)
+    assert torch.equal(resolved.closed_loop.approximator.predict_mean(x), final.approximator.predict_mean(x))
+    first = resolve(run, budget=1).closed_loop.approximator.predict_mean(x)
+    assert torch.equal(first, load_policy(run, budget=1).approximator.predict_mean(x))
+    assert not torch.equal(first, final.approximator.predict_mean(x))  # an earlier approximator
+    by_attempt = resolve(run, attempt=0).closed_loop.approximator.predict_mean(x)
+    assert torch.equal(by_attempt, load_policy(run, 0).approximator.predict_mean(x))
+    moved = resolve(run, DoubleIntegrator(u_max=2.0), {"x_goal": [0.2, 0.0]}, handover=True,
+                    handover_settings={"c_in": 0.1}, c_out=0.3)
+    assert moved.system.u_max == 2.0 and moved.problem.x_goal.tolist() == [0.2, 0.0]
+    assert isinstance(moved.closed_loop, SwitchedPolicy) and moved.closed_loop.pi.x_goal.tolist() == [0.2, 0.0]
+    assert (moved.closed_loop.c_in, moved.closed_loop.c_out) == (0.1, 0.3) and moved.handover.c_in == 0.1
+    with pytest.raises(ConfigError, match="contradicts"):
+        resolve(run, "pendulum")
