@@ -230,6 +230,7 @@ def test_a_trained_policy_takes_overrides_of_its_system_problem_and_settings(tmp
     assert (from_file.closed_loop.c_in, from_file.closed_loop.c_out) == (0.1, 0.9)  # a YAML file adjusts it too
     replaced = resolve(trained, handover=True, handover_settings=Handover(c_out=0.8))
     assert replaced.closed_loop.c_in == pytest.approx(0.15) and replaced.closed_loop.c_out == 0.8  # replaces
+    assert replaced.handover.c_in == pytest.approx(0.15) and replaced.source == "TrainedPolicy"  # as built
     wider = resolve(trained, DoubleIntegrator(u_max=2.0), {"x_goal": [0.2, 0.0]}, handover=True, c_in=0.05)
     assert wider.system.u_max == 2.0 and wider.problem.x_goal.tolist() == [0.2, 0.0]
     assert wider.closed_loop.pi.x_goal.tolist() == [0.2, 0.0]
