@@ -35,14 +35,15 @@ def run_and_testset(tmp_path_factory):
 
 def test_each_budget_is_the_evaluation_of_the_approximator_after_it(tmp_path, run_and_testset, drawn_figures):  # noqa: F811
     run, testset = run_and_testset
-    table, path = learning_curve(run, testset, [2, 1, 2], tmp_path / "c", metric="reached", **FAST)
+    wide = {**FAST, "reach_tol": 0.5}  # a wide goal ball, so that some rows reach it
+    table, path = learning_curve(run, testset, [2, 1, 2], tmp_path / "c", metric="reached", **wide)
     assert path == tmp_path / "c" / "learning_curve.png"
     assert list(table.columns) == ["scenario", "approximator", "seed", "budget", "n", "success", "reached",
                                    "median_final_distance"]
     assert list(table["budget"]) == [1, 2] and set(table["scenario"]) == {"tiny"}
     assert set(table["approximator"]) == {"ExactGP"} and set(table["seed"]) == {0}
     for k, row in table.set_index("budget").iterrows():
-        evaluate(str(run), testset, tmp_path / f"direct_{k}", budget=k, progress=False, **FAST)
+        evaluate(str(run), testset, tmp_path / f"direct_{k}", budget=k, progress=False, **wide)
         direct = pd.read_csv(tmp_path / f"direct_{k}" / "per_trajectory.csv")
         assert row["n"] == len(direct) == 2
         assert row["success"] == 100.0 * direct["success"].mean()
@@ -51,6 +52,7 @@ def test_each_budget_is_the_evaluation_of_the_approximator_after_it(tmp_path, ru
         written = json.loads((tmp_path / "c" / f"budget_{k}" / "summary.json").read_text())["settings"]
         assert (written["budget"], written["label"], written["n_grid"], written["handover"]) == \
             (k, f"tiny, {k} trajectories", 11, False)
+    assert table["reached"].max() > 0
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "c" / "learning_curve.csv"), table)
     figure = drawn_figures["learning_curve.png"]
     assert figure.axes[0].get_ylabel() == "reached 1e-3 [% of test starts]"  # the metric asked for
