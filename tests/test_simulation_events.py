@@ -262,3 +262,17 @@ def test_a_guard_exactly_zero_at_a_step_end_fires_there():
     assert res.event == ["policy_failure", "horizon"] and res.event_time[0].item() == 1.0
     assert res.aux_final[:, 1].tolist() == [1.0, 1.0] and res.switch_time[1].item() == 1.0
     assert res.n_steps.tolist() == [4, 8]
+
+
+def test_events_of_several_rows_in_one_step_are_located_row_by_row():
+    """``p = v t`` crosses the tripwire 0.2 at ``0.2 / v``: both rows inside the first RK4 step; and
+    0.75 with ``v = 1`` and steps of 0.5 sits exactly on the second step's first bisection point,
+    where the guard is 0 and fires (``>= 0``)."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    res = simulate(system, Tripwire(level=0.2), torch.tensor([[0.0, 1.0], [0.0, 1.5]], dtype=F64), 1.0,
+                   method="rk4", step_size=0.25)
+    assert res.event == ["tripped", "tripped"]
+    torch.testing.assert_close(res.event_time, torch.tensor([0.2, 0.2 / 1.5], dtype=F64), rtol=0, atol=1e-12)
+    res = simulate(system, Tripwire(level=0.75), torch.tensor([[0.0, 1.0]], dtype=F64), 2.0, method="rk4",
+                   step_size=0.5)
+    assert res.event_time.item() == 0.75 and res.x_final[0, 0].item() == 0.75
