@@ -276,3 +276,27 @@ def test_events_of_several_rows_in_one_step_are_located_row_by_row():
     res = simulate(system, Tripwire(level=0.75), torch.tensor([[0.0, 1.0]], dtype=F64), 2.0, method="rk4",
                    step_size=0.5)
     assert res.event_time.item() == 0.75 and res.x_final[0, 0].item() == 0.75
+
+
+class Alarm(Tripwire):
+    """Tripwire whose guard jumps from -1 to +1 at ``t = at`` (not a crossing of 0)."""
+
+    def __init__(self, at: float):
+        super().__init__(level=0.0)
+        self.at = at
+
+    def guard(self, t, x, aux, mode):
+        return torch.where(t >= self.at, 1.0, -1.0).to(x)
+
+
+def test_the_box_wins_when_another_guard_is_larger_at_the_located_event():
+    """``p = t`` leaves the box at ``t = edge`` exactly where the alarm's guard jumps to +1: the box's
+    guard is about 0 there, the alarm's 1, and the box still wins."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(5.0, 10.0))
+    edge = float(system.state_box.widened(0.05).upper[0])
+    res = simulate(system, Alarm(at=edge), torch.tensor([[0.0, 1.0]], dtype=F64), 10.0, max_step=0.5)
+    assert res.event == ["left_box"] and float(res.event_time[0]) == pytest.approx(edge, abs=1e-12)
+    late = simulate(system, Alarm(at=edge + 0.1), torch.tensor([[0.0, 1.0]], dtype=F64), 10.0, max_step=0.5)
+    assert late.event == ["left_box"]
+    early = simulate(system, Alarm(at=edge - 0.1), torch.tensor([[0.0, 1.0]], dtype=F64), 10.0, max_step=0.5)
+    assert early.event == ["tripped"] and float(early.event_time[0]) == pytest.approx(edge - 0.1, abs=1e-12)
