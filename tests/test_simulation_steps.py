@@ -53,6 +53,9 @@ def test_dopri5_takes_scipys_rk45_steps(options):
         assert sol.success
         assert int(res.n_steps[b]) == len(sol.t) - 1
         assert int(res.n_fev[b]) == sol.nfev  # 2 + 6 per attempted step: the rejections agree too
+        start = 1 if "first_step" in options else 2  # f(x0), and the heuristic's trial unless given
+        attempts, rest = divmod(sol.nfev - start, 6)
+        assert rest == 0 and int(res.n_rejected[b]) == attempts - (len(sol.t) - 1)  # counted once each
         assert np.abs(res.x[b].numpy() - sol.sol(grid).T).max() < 1e-12  # same steps, same dense output
     assert int(res.n_rejected.sum()) > 0 or options["rtol"] < 1e-4  # the loose case does reject steps
 
