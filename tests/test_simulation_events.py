@@ -300,3 +300,23 @@ def test_the_box_wins_when_another_guard_is_larger_at_the_located_event():
     assert late.event == ["left_box"]
     early = simulate(system, Alarm(at=edge - 0.1), torch.tensor([[0.0, 1.0]], dtype=F64), 10.0, max_step=0.5)
     assert early.event == ["tripped"] and float(early.event_time[0]) == pytest.approx(edge - 0.1, abs=1e-12)
+
+
+class Clock(Policy):
+    """``u = 0`` with one auxiliary state ``z' = t`` (a time-dependent auxiliary derivative)."""
+
+    n_u, n_aux = 1, 1
+
+    def control(self, t, x, aux, mode):
+        return x.new_zeros(x.shape[0], 1)
+
+    def aux_derivative(self, t, x, aux, mode):
+        return t.reshape(-1, 1).to(x)
+
+
+def test_auxiliary_derivatives_get_the_time():
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.zeros(2, 2, dtype=F64)
+    for method in ("dopri5", "rk4"):
+        res = simulate(system, Clock(), x0, torch.tensor([1.0, 2.0], dtype=F64), method=method, step_size=0.25)
+        torch.testing.assert_close(res.aux_final[:, 0], torch.tensor([0.5, 2.0], dtype=F64), rtol=0, atol=1e-12)
