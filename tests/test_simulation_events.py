@@ -320,3 +320,23 @@ def test_auxiliary_derivatives_get_the_time():
     for method in ("dopri5", "rk4"):
         res = simulate(system, Clock(), x0, torch.tensor([1.0, 2.0], dtype=F64), method=method, step_size=0.25)
         torch.testing.assert_close(res.aux_final[:, 0], torch.tensor([0.5, 2.0], dtype=F64), rtol=0, atol=1e-12)
+
+
+class ClockOrOverflow(Clock):
+    """``z' = t (1 + mode)``; rows starting at ``p > 0.5`` push with an overflowing control."""
+
+    def control(self, t, x, aux, mode):
+        return torch.where(x[:, :1] > 0.5, torch.full_like(x[:, :1], 1e308), torch.zeros_like(x[:, :1]))
+
+    def aux_derivative(self, t, x, aux, mode):
+        return (t * (1 + mode)).reshape(-1, 1).to(x)
+
+
+def test_rows_beside_an_overflowing_one_keep_their_time_and_mode():
+    """RK4: row 0's stage states overflow, so the right-hand side is evaluated on the finite rows
+    only; row 1 still gets its time and mode (``z(1) = 1/2``)."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[1.0, 0.0], [0.0, 0.0]], dtype=F64)
+    res = simulate(system, ClockOrOverflow(), x0, 1.0, method="rk4", step_size=0.25, check_box=False)
+    assert res.event == ["non_finite", "horizon"]
+    assert res.aux_final[1, 0].item() == pytest.approx(0.5, abs=1e-12)
