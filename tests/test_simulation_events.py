@@ -340,3 +340,11 @@ def test_rows_beside_an_overflowing_one_keep_their_time_and_mode():
     res = simulate(system, ClockOrOverflow(), x0, 1.0, method="rk4", step_size=0.25, check_box=False)
     assert res.event == ["non_finite", "horizon"]
     assert res.aux_final[1, 0].item() == pytest.approx(0.5, abs=1e-12)
+
+
+def test_leaving_the_box_through_a_lower_bound():
+    system = DoubleIntegrator(u_max=1.0, x_max=(5.0, 10.0))  # |p| <= 5 * 1.05 = 5.25 widened
+    res = simulate(system, ConstantControl([0.0]), torch.tensor([[0.0, -1.0], [0.0, 1.0]], dtype=F64), 10.0)
+    assert res.event == ["left_box", "left_box"]
+    torch.testing.assert_close(res.event_time, torch.full((2,), 5.25, dtype=F64), rtol=0, atol=1e-12)
+    assert res.x_final[:, 0].tolist() == pytest.approx([-5.25, 5.25], abs=1e-12)
