@@ -20,10 +20,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 STATUS = ROOT / "docs" / "mutation_status.json"
-#: mutmut's exit codes: 0 survived, 1 killed by a failing test, None not run; -9 / -15 / -24 a killed
-#: (hung) worker or a timeout, which count as killed (a test that never ends fails)
-NAMES = {0: "survived", 1: "killed", None: "not run", 33: "no tests", 34: "skipped", 36: "timeout",
-         -9: "killed (hung, stopped)", -15: "killed (hung, stopped)", -24: "timeout"}
+#: a worker stopped from outside (scripts/mutation.sh's watchdog, or by hand) because its tests never
+#: ended: it counts as killed (a test that never ends fails); mutmut would call -9 a segfault
+STOPPED = {-9: "killed (hung, stopped)", -15: "killed (hung, stopped)"}
 
 
 def _metas():
@@ -70,10 +69,12 @@ def remaining(patterns: list[str]) -> list[str]:
 
 
 def summary() -> dict[str, collections.Counter]:
+    from mutmut.stats import status_by_exit_code  # mutmut's own names of its exit codes
+
     counts: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
     for name, entry in load().items():
-        module = name.split(".x")[0]
-        counts[module][NAMES.get(entry["exit_code"], str(entry["exit_code"]))] += 1
+        code = entry["exit_code"]
+        counts[name.split(".x")[0]][STOPPED.get(code) or status_by_exit_code[code]] += 1
     return counts
 
 

@@ -34,10 +34,11 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: duration.get(item.nodeid, math.inf))
     limit = os.environ.get("TORCHTRAJ_MUTATION_MAX_TEST_S")
     if limit and "__mutmut_" in os.environ["MUTANT_UNDER_TEST"]:
-        keep = [item for item in items if duration.get(item.nodeid, math.inf) <= float(limit)] or items[:1]
-        if len(keep) < len(items):  # at least the fastest test runs: "no tests ran" would count as killed
-            config.hook.pytest_deselected(items=[item for item in items if item not in keep])
-            items[:] = keep
+        # sorted by duration, the slow tests are the tail; the fastest always runs ("no tests ran"
+        # would count as killed)
+        keep = max(1, sum(duration.get(item.nodeid, math.inf) <= float(limit) for item in items))
+        config.hook.pytest_deselected(items=items[keep:])
+        del items[keep:]
 
 
 @pytest.fixture

@@ -20,6 +20,7 @@ import pytest
 import torch
 
 from tests.figures import drawn_figures, tick_labels  # noqa: F401 (fixture)
+from tests.test_evaluation import flow  # the closed loop of u = -(p + 2 v), in closed form
 from torchtraj.errors import ConfigError, StoreError
 from torchtraj.evaluation import ReferenceCase, evaluate, evaluate_cases, load_testset, resolve_policy
 from torchtraj.evaluation.resolve import ResolvedPolicy, resolve
@@ -30,11 +31,6 @@ from torchtraj.simulation import Handover, LearnedPolicy, LinearFeedback, Switch
 from torchtraj.systems import DoubleIntegrator, system_spec
 
 T_REF = 4.0
-
-
-def flow(x0, t):
-    """The closed loop of ``u = -(p + 2 v)`` in closed form (double pole at -1)."""
-    return np.exp(-t) * np.array([[1 + t, t], [-t, 1 - t]]) @ x0
 
 
 def reference(x0, n=101, settings=None) -> Trajectory:
