@@ -216,12 +216,24 @@ def test_switched_policy_starting_inside_pi_region():
     assert float(res.switch_time[0]) == 0.0 and math.isnan(float(res.switch_time[1]))
 
 
-def test_float32_and_device_follow_the_input():
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_dtype_device_and_shapes_follow_the_input(dtype):
+    """Every float field in the input's dtype, counters and modes as long; a grid of K != B points."""
     system = DoubleIntegrator(u_max=10.0, x_max=(50.0, 50.0))
-    x0 = torch.tensor([[1.0, 0.0]], dtype=torch.float32)
-    res = simulate(system, LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0]), x0, 1.0, rtol=1e-5, atol=1e-6)
-    assert res.x.dtype == torch.float32 and res.event_time.dtype == torch.float32
-    assert res.x.device == x0.device
+    x0 = torch.tensor([[1.0, 0.0], [0.5, 0.5]], dtype=dtype)
+    grid = torch.tensor([0.0, 0.5, 1.0], dtype=dtype)
+    res = simulate(system, LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0]), x0, 1.0, grid, rtol=1e-5, atol=1e-6)
+    shapes = {"t": (2, 3), "x": (2, 3, 2), "u": (2, 3, 1), "aux": (2, 3, 0), "cost": (2, 3), "event_time": (2,),
+              "x_final": (2, 2), "u_final": (2, 1), "aux_final": (2, 0), "cost_final": (2,), "switch_time": (2,),
+              "closest_distance": (2,), "closest_time": (2,)}
+    for name, shape in shapes.items():
+        value = getattr(res, name)
+        assert value.dtype == dtype and value.device == x0.device and value.shape == shape, name
+    for name, shape in {"mode": (2, 3), "mode_final": (2,), "n_steps": (2,), "n_rejected": (2,), "n_fev": (2,)}.items():
+        value = getattr(res, name)
+        assert value.dtype == torch.long and value.device == x0.device and value.shape == shape, name
+    assert torch.isnan(res.cost_final).all() and torch.isnan(res.cost).all()  # no running cost
+    assert res.event == ["horizon", "horizon"] and res.mode.eq(0).all()
 
 
 def test_bad_input_raises_typed_errors():
