@@ -80,6 +80,47 @@ def test_events_at_the_start_follow_box_policy_goal_horizon_priority():
     assert torch.equal(res.x_final[:2], x0[:2])
 
 
+class Latch(Policy):
+    """``u = 0``; in mode 0 its guard ``p - level`` moves the row to mode 1 (guard off there), which
+    fails rows with ``p > fail_above``; the auxiliary state keeps ``t + p`` at the transition."""
+
+    n_u, n_aux = 1, 1
+
+    def __init__(self, level: float, fail_above: float = math.inf):
+        self.level, self.fail_above = level, fail_above
+
+    def control(self, t, x, aux, mode):
+        return x.new_zeros(x.shape[0], 1)
+
+    def guard(self, t, x, aux, mode):
+        return torch.where(mode == 0, x[:, 0] - self.level, torch.full_like(t, -1.0))
+
+    def transition(self, t, x, aux, mode, fired):
+        failed = fired & (x[:, 0] > self.fail_above)
+        aux = torch.where(fired.unsqueeze(-1), (t + x[:, 0]).unsqueeze(-1), aux)
+        return aux, torch.where(fired & ~failed, mode + 1, mode), failed
+
+
+def test_guards_exactly_zero_or_below_one_at_the_start_fire_at_time_zero():
+    """At ``t = 0`` every guard fires at ``>= 0``: the policy's at 0 and at 0.5, the goal's and the
+    box's at exactly 0 (all exact in binary); a transition there that does not fail sets the switch
+    time 0 and its new mode, one that fails ends the row at 0."""
+    system = DoubleIntegrator()  # box |p| <= 5, widened to 5.25
+    edge = float(system.state_box.widened(0.05).upper[0])
+    x0 = torch.tensor([[2.0, 0.0], [2.5, 0.0], [1.5, 1.0], [0.0, 0.0]], dtype=F64)
+    res = simulate(system, Tripwire(level=2.0), x0, 1.0, goal=[1.0, 1.0], reach_tol=0.5)
+    assert res.event == ["tripped", "tripped", "reached_goal", "horizon"]
+    assert res.event_time.tolist() == [0.0, 0.0, 0.0, 1.0] and res.n_steps[:3].tolist() == [0, 0, 0]
+    res = simulate(system, ConstantControl([0.0]), torch.tensor([[edge, 0.0], [0.0, 0.0]], dtype=F64), 1.0)
+    assert res.event == ["left_box", "horizon"] and res.event_time.tolist() == [0.0, 1.0]
+    x0 = torch.tensor([[2.0, 0.0], [3.0, 0.0], [1.0, 0.0]], dtype=F64)
+    res = simulate(system, Latch(level=2.0, fail_above=2.5), x0, 1.0)
+    assert res.event == ["horizon", "policy_failure", "horizon"]
+    assert res.event_time.tolist() == [1.0, 0.0, 1.0] and res.mode_final.tolist() == [1, 0, 0]
+    assert res.switch_time[0].item() == 0.0 and res.switch_time[1:].isnan().all()
+    assert res.aux_final[:2, 0].tolist() == [2.0, 3.0] and res.aux_final[2, 0].item() == 0.0  # t + p at t = 0
+
+
 def test_on_a_tie_the_box_wins_over_the_policy_and_the_policy_over_the_goal():
     system = DoubleIntegrator(u_max=1.0, x_max=(5.0, 10.0))
     edge = float(system.state_box.widened(0.05).upper[0])  # the box guard is p - edge, bit for bit
