@@ -221,7 +221,7 @@ def test_dtype_device_and_shapes_follow_the_input(dtype):
     """Every float field in the input's dtype, counters and modes as long; a grid of K != B points."""
     system = DoubleIntegrator(u_max=10.0, x_max=(50.0, 50.0))
     x0 = torch.tensor([[1.0, 0.0], [0.5, 0.5]], dtype=dtype)
-    grid = torch.tensor([0.0, 0.5, 1.0], dtype=dtype)
+    grid = [0.0, 0.5, 1.0]  # a list: the grid takes the state's dtype
     res = simulate(system, LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0]), x0, 1.0, grid, rtol=1e-5, atol=1e-6)
     shapes = {"t": (2, 3), "x": (2, 3, 2), "u": (2, 3, 1), "aux": (2, 3, 0), "cost": (2, 3), "event_time": (2,),
               "x_final": (2, 2), "u_final": (2, 1), "aux_final": (2, 0), "cost_final": (2,), "switch_time": (2,),
@@ -251,7 +251,10 @@ def test_bad_input_raises_typed_errors():
         simulate(system, ConstantControl([0.0, 1.0]), torch.zeros(1, 2), 1.0)
     with pytest.raises(ShapeError, match="ConstantControl"):
         simulate(system, ConstantControl(torch.zeros(3, 1)), torch.zeros(2, 2), 1.0)
-    with pytest.raises(ConfigError, match="Policy"):
+    with pytest.raises(ConfigError, match=r"must be a torchtraj.simulation.Policy, got function"):
         simulate(system, lambda t, x: x[:, :1], torch.zeros(1, 2), 1.0)
+    for tol in ({"atol": 0.0}, {"rtol": 0.0}, {"atol": -1e-9}):
+        with pytest.raises(ConfigError, match="rtol and atol must be positive"):
+            simulate(system, policy, torch.zeros(1, 2), 1.0, **tol)
     with pytest.raises(ShapeError, match="goal"):
         simulate(system, policy, torch.zeros(1, 2), 1.0, goal=[0.0])

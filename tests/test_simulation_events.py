@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from torchtraj.box import Box
-from torchtraj.errors import NonFiniteError, ShapeError
+from torchtraj.errors import ConfigError, DTypeError, NonFiniteError, ShapeError
 from torchtraj.simulation import CallablePolicy, ConstantControl, LinearFeedback, simulate
 from torchtraj.simulation.policies import Policy
 from torchtraj.systems import DoubleIntegrator
@@ -235,8 +235,12 @@ def test_per_row_grids_empty_grids_and_grid_errors():
     torch.testing.assert_close(empty.x_final, x0 + moved, rtol=0, atol=1e-12)
     with pytest.raises(ShapeError, match=r"t_eval: expected shape \(K,\) or \(2, K\), got \(2, 2, 2\)"):
         simulate(system, ConstantControl([0.0]), x0, 1.0, torch.zeros(2, 2, 2))
-    with pytest.raises(NonFiniteError, match="t_eval"):
+    with pytest.raises(NonFiniteError, match=r"^t_eval: 2 non-finite"):
         simulate(system, ConstantControl([0.0]), x0, 1.0, [0.0, float("nan")])
+    with pytest.raises(DTypeError, match=r"^t_eval: expected a numeric array"):
+        simulate(system, ConstantControl([0.0]), x0, 1.0, ["start", "end"])
+    with pytest.raises(ConfigError, match=r"^t_eval must be non-negative and sorted"):
+        simulate(system, ConstantControl([0.0]), x0, 1.0, [-0.5, 0.5])
     with pytest.raises(ShapeError, match=r"t_final: expected a float or shape \(2,\), got 3 values"):
         simulate(system, ConstantControl([0.0]), x0, [1.0, 2.0, 3.0])
     with pytest.raises(NonFiniteError, match="t_final"):
@@ -389,3 +393,11 @@ def test_leaving_the_box_through_a_lower_bound():
     assert res.event == ["left_box", "left_box"]
     torch.testing.assert_close(res.event_time, torch.full((2,), 5.25, dtype=F64), rtol=0, atol=1e-12)
     assert res.x_final[:, 0].tolist() == pytest.approx([-5.25, 5.25], abs=1e-12)
+
+
+def test_the_defaults_rk4_step_and_a_silent_run(capsys):
+    """RK4's default step is 1e-3 (ten steps to ``t = 0.01``), and no progress bar unless asked."""
+    system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
+    res = simulate(system, ConstantControl([0.0]), torch.tensor([[0.0, 1.0]], dtype=F64), 0.01, method="rk4")
+    assert res.n_steps.tolist() == [10] and res.event == ["horizon"]
+    assert capsys.readouterr().err == ""
