@@ -253,8 +253,5 @@ def test_bad_input_raises_typed_errors():
         simulate(system, ConstantControl(torch.zeros(3, 1)), torch.zeros(2, 2), 1.0)
     with pytest.raises(ConfigError, match=r"must be a torchtraj.simulation.Policy, got function"):
         simulate(system, lambda t, x: x[:, :1], torch.zeros(1, 2), 1.0)
-    for tol in ({"atol": 0.0}, {"rtol": 0.0}, {"atol": -1e-9}):
-        with pytest.raises(ConfigError, match="rtol and atol must be positive"):
-            simulate(system, policy, torch.zeros(1, 2), 1.0, **tol)
     with pytest.raises(ShapeError, match="goal"):
         simulate(system, policy, torch.zeros(1, 2), 1.0, goal=[0.0])

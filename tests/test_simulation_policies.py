@@ -4,6 +4,7 @@ row whose state overflows ending alone."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -293,18 +294,23 @@ def test_simulator_settings_errors_name_the_setting():
     system = DoubleIntegrator()
     policy = ConstantControl([0.0])
     x0 = torch.zeros(1, 2, dtype=F64)
+    run = functools.partial(simulate, max_steps=3)  # a setting let through ends fast, without the error
     with pytest.raises(ConfigError, match=r"rtol and atol must be positive, got rtol=0.0, atol=1e-09"):
-        simulate(system, policy, x0, 1.0, rtol=0.0)
-    with pytest.raises(ConfigError, match=r"step_size must be positive, got -0.1"):
-        simulate(system, policy, x0, 1.0, method="rk4", step_size=-0.1)
+        run(system, policy, x0, 1.0, rtol=0.0)
+    for tol in ({"atol": 0.0}, {"atol": -1e-9}, {"rtol": -1e-8}):
+        with pytest.raises(ConfigError, match=r"rtol and atol must be positive, got"):
+            run(system, policy, x0, 1.0, **tol)
+    for step_size in (0.0, -0.1):
+        with pytest.raises(ConfigError, match=rf"step_size must be positive, got {step_size}"):
+            run(system, policy, x0, 1.0, method="rk4", step_size=step_size)
     for first_step in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(ConfigError, match=r"first_step must be positive and finite \(or None\), got"):
-            simulate(system, policy, x0, 1.0, first_step=first_step)
+            run(system, policy, x0, 1.0, first_step=first_step)
     with pytest.raises(ConfigError, match=r"max_step must be positive, got 0.0"):
-        simulate(system, policy, x0, 1.0, max_step=0.0)
+        run(system, policy, x0, 1.0, max_step=0.0)
     with pytest.raises(ConfigError, match=r"t_final must be non-negative"):
-        simulate(system, policy, x0, -1.0)
+        run(system, policy, x0, -1.0)
     with pytest.raises(ShapeError, match=r"t_eval: expected shape \(K,\) or \(1, K\), got \(2, 3\)"):
-        simulate(system, policy, x0, 1.0, t_eval=torch.zeros(2, 3))
+        run(system, policy, x0, 1.0, t_eval=torch.zeros(2, 3))
     with pytest.raises(ConfigError, match=r"t_eval must be non-negative"):
-        simulate(system, policy, x0, 1.0, t_eval=[-0.1, 0.5])
+        run(system, policy, x0, 1.0, t_eval=[-0.1, 0.5])
