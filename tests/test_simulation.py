@@ -12,7 +12,7 @@ import torch
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from torchtraj.errors import ConfigError, NonFiniteError, ShapeError
+from torchtraj.errors import ConfigError, DTypeError, NonFiniteError, ShapeError
 from torchtraj.simulation import (
     CallablePolicy,
     ConstantControl,
@@ -241,8 +241,10 @@ def test_bad_input_raises_typed_errors():
     policy = ConstantControl([0.0])
     with pytest.raises(ShapeError, match="x0"):
         simulate(system, policy, torch.zeros(2, 3, dtype=F64), 1.0)
-    with pytest.raises(NonFiniteError, match="x0"):
+    with pytest.raises(NonFiniteError, match=r"^x0: 1 non-finite"):
         simulate(system, policy, torch.tensor([[float("nan"), 0.0]]), 1.0)
+    with pytest.raises(DTypeError, match=r"^x0: expected a numeric array, got str"):
+        simulate(system, policy, "rest", 1.0)
     with pytest.raises(ConfigError, match="method"):
         simulate(system, policy, torch.zeros(1, 2), 1.0, method="euler")
     with pytest.raises(ConfigError, match="sorted"):
