@@ -194,6 +194,18 @@ def test_finals_counters_and_an_absent_running_cost():
     assert res.method == "dopri5" and rk4.method == "rk4"
 
 
+def test_a_row_at_max_steps_ends_while_the_others_go_on():
+    """From ``first_step = 1``, the row at rest takes every step (error 0) and reaches 5 steps at
+    ``t = 5``; the oscillating one (``p'' = -100 p``) is rejected 4 times first and goes on."""
+    system = DoubleIntegrator(u_max=1000.0, x_max=(50.0, 50.0))
+    x0 = torch.tensor([[0.0, 0.0], [1.0, 0.0]], dtype=F64)
+    res = simulate(system, LinearFeedback([[100.0, 0.0]], [0.0, 0.0], [0.0]), x0, 10.0, first_step=1.0,
+                   max_step=1.0, max_steps=5)
+    assert res.event == ["max_steps", "max_steps"] and res.n_steps.tolist() == [5, 5]
+    assert res.n_rejected.tolist() == [0, 4] and res.event_time[0].item() == 5.0
+    assert 0.0 < res.event_time[1].item() < 0.1
+
+
 def test_max_steps_ends_the_row_where_it_is():
     system = DoubleIntegrator(u_max=1.0, x_max=(50.0, 50.0))
     x0 = torch.tensor([[0.0, 1.0]], dtype=F64)
@@ -243,10 +255,14 @@ def test_per_row_grids_empty_grids_and_grid_errors():
         simulate(system, ConstantControl([0.0]), x0, 1.0, [-0.5, 0.5])
     with pytest.raises(ShapeError, match=r"t_final: expected a float or shape \(2,\), got 3 values"):
         simulate(system, ConstantControl([0.0]), x0, [1.0, 2.0, 3.0])
-    with pytest.raises(NonFiniteError, match="t_final"):
+    with pytest.raises(NonFiniteError, match=r"^t_final: 2 non-finite"):
         simulate(system, ConstantControl([0.0]), x0, float("nan"))
-    with pytest.raises(NonFiniteError, match="goal"):
+    with pytest.raises(DTypeError, match=r"^t_final: expected a numeric array, got str"):
+        simulate(system, ConstantControl([0.0]), x0, "one second")
+    with pytest.raises(NonFiniteError, match=r"^goal: 1 non-finite"):
         simulate(system, ConstantControl([0.0]), x0, 1.0, goal=[0.0, float("inf")])
+    with pytest.raises(DTypeError, match=r"^goal: expected a numeric array, got str"):
+        simulate(system, ConstantControl([0.0]), x0, 1.0, goal="origin")
 
 
 def test_the_box_its_widening_the_goal_switch_and_the_progress_bar():

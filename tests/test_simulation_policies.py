@@ -308,7 +308,7 @@ def test_simulator_settings_errors_name_the_setting():
             run(system, policy, x0, 1.0, first_step=first_step)
     with pytest.raises(ConfigError, match=r"max_step must be positive, got 0.0"):
         run(system, policy, x0, 1.0, max_step=0.0)
-    with pytest.raises(ConfigError, match=r"t_final must be non-negative"):
+    with pytest.raises(ConfigError, match=r"^t_final must be non-negative$"):
         run(system, policy, x0, -1.0)
     with pytest.raises(ShapeError, match=r"t_eval: expected shape \(K,\) or \(1, K\), got \(2, 3\)"):
         run(system, policy, x0, 1.0, t_eval=torch.zeros(2, 3))
