@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchtraj.errors import ConfigError, NonFiniteError, ShapeError
+from torchtraj.errors import ConfigError, DTypeError, NonFiniteError, ShapeError
 from torchtraj.simulation import (
     CallablePolicy,
     ConstantControl,
@@ -23,6 +23,7 @@ from torchtraj.simulation import (
     design_lqr_pi,
     simulate,
 )
+from torchtraj.simulation.policies import Policy
 from torchtraj.simulation.simulator import numpy_result
 from torchtraj.systems import DoubleIntegrator, ManutecR3
 
@@ -122,6 +123,9 @@ def test_each_policy_follows_its_formula_and_clips():
 
     fn = CallablePolicy(lambda t, x: x[:, :1] * 2 + t.unsqueeze(-1), n_u=1, control_box=system.control_box)
     np.testing.assert_allclose(fn(0.1, x).numpy(), np.clip(2 * x.numpy()[:, :1] + 0.1, -1, 1), rtol=0,
+                               atol=1e-15)
+    free = CallablePolicy(lambda t, x: x[:, :1] * 2 + t.unsqueeze(-1), n_u=1)  # unclipped: t shows
+    np.testing.assert_allclose(free(0.1, x).numpy(), 2 * x.numpy()[:, :1] + 0.1, rtol=0,
                                atol=1e-15)  # t in the state's dtype (0.1 in float32 is off by 1.5e-9)
 
     class Linear:  # predict_mean as numpy float32: cast to the state's dtype
@@ -169,6 +173,34 @@ def test_switched_policy_uses_each_part_in_its_mode_and_integrates_only_in_pi_mo
     assert new_mode.tolist() == [0, 1, 1] and not bool(failed.any())
 
 
+class Timed(Policy):
+    """``u = t``, one auxiliary state with ``z' = t``: shows the time a wrapper passes on."""
+
+    n_u, n_aux = 1, 1
+
+    def control(self, t, x, aux, mode):
+        return t.unsqueeze(-1).to(x)
+
+    def aux_derivative(self, t, x, aux, mode):
+        return t.unsqueeze(-1).to(x)
+
+
+def test_switched_policy_passes_the_time_on_and_is_callable_from_the_state():
+    pi = LQRPIController([[1.0, 2.0]], [[0.5]], [0.0, 0.0], [0.0], (0,))
+    switched = SwitchedPolicy(Timed(), pi, c_in=0.3, c_out=1.0)
+    x = torch.tensor([[1.0, 0.0], [0.1, 0.5]], dtype=F64)  # learned mode, PI mode
+    aux = torch.tensor([[0.0, 0.0], [0.0, 0.2]], dtype=F64)
+    t = torch.tensor([0.25, 0.75], dtype=F64)
+    mode = torch.tensor([0, 1])
+    u = switched.control(t, x, aux, mode)
+    np.testing.assert_allclose(u[:, 0].numpy(), [0.25, -(0.1 + 1.0 + 0.1)], rtol=0, atol=1e-15)
+    d = switched.aux_derivative(t, x, aux, mode)
+    # the learned part's states run in both modes (for a switch back), the integrator in PI mode only
+    np.testing.assert_allclose(d.numpy(), [[0.25, 0.0], [0.75, 0.1]], rtol=0, atol=1e-15)
+    # policy(t, x): the initial mode from the state, zero auxiliary states
+    np.testing.assert_allclose(switched(0.5, x)[:, 0].numpy(), [0.5, -(0.1 + 1.0)], rtol=0, atol=1e-15)
+
+
 def test_switched_policy_defaults_error_control_and_entry_on_the_boundary():
     pi = LQRPIController([[1.0, 2.0]], [[0.5]], [0.0, 0.0], [0.0], (0,))
     switched = SwitchedPolicy(ConstantControl([0.0]), pi)
@@ -213,6 +245,12 @@ def test_policies_refuse_bad_shapes_and_settings():
         LinearFeedback([1.0, 1.0], [0.0, 0.0], [0.0])
     with pytest.raises(ShapeError, match=r"x_ref \(3,\) / u_ref \(1,\) do not match K \(1, 2\)"):
         LinearFeedback([[1.0, 1.0]], [0.0, 0.0, 0.0], [0.0])
+    with pytest.raises(DTypeError, match=r"^x: expected a numeric array, got str"):
+        LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0])(0.0, "state")
+    with pytest.raises(DTypeError, match=r"^u: expected a numeric array, got str"):
+        ConstantControl("full throttle")
+    with pytest.raises(NonFiniteError, match=r"^u: 1 non-finite"):
+        ConstantControl([0.0, math.nan])
     with pytest.raises(ShapeError, match=r"u: expected shape \(n_u,\) or \(B, n_u\), got \(1, 1, 1\)"):
         ConstantControl(torch.zeros(1, 1, 1))
     with pytest.raises(ShapeError, match=r"^ConstantControl holds 3 controls but x has 4 rows"):
