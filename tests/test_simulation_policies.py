@@ -135,6 +135,13 @@ def test_each_policy_follows_its_formula_and_clips():
     learned = LearnedPolicy(Linear(), system.control_box)
     u = learned(0.0, x)
     assert u.dtype == F64 and learned.n_u == 1
+
+    class Single:  # a float32 tensor too
+        def predict_mean(self, x):
+            return torch.ones(x.shape[0], 1, dtype=torch.float32) * 0.5
+
+    assert LearnedPolicy(Single(), system.control_box)(0.0, x).dtype == F64
+    assert CallablePolicy(lambda t, x: torch.zeros(x.shape[0], 1, dtype=torch.float32), n_u=1)(0.0, x).dtype == F64
     np.testing.assert_allclose(u.numpy(), np.clip(x.numpy() @ [[1.0], [-1.0]], -1, 1), atol=1e-6)
 
     pi = LQRPIController([[1.0, 2.0]], [[0.5]], [1.0, 0.0], [0.3], (0,), control_box=None)
@@ -249,6 +256,15 @@ def test_policies_refuse_bad_shapes_and_settings():
         LinearFeedback([[1.0, 1.0]], [0.0, 0.0], [0.0])(0.0, "state")
     with pytest.raises(DTypeError, match=r"^u: expected a numeric array, got str"):
         ConstantControl("full throttle")
+    with pytest.raises(DTypeError, match=r"^u: expected a numeric array, got str"):
+        CallablePolicy(lambda t, x: "full throttle", n_u=1)(0.0, x)
+
+    class Talker:
+        def predict_mean(self, x):
+            return "full throttle"
+
+    with pytest.raises(DTypeError, match=r"^predict_mean\(x\): expected a numeric array, got str"):
+        LearnedPolicy(Talker(), system.control_box)(0.0, x)
     with pytest.raises(NonFiniteError, match=r"^u: 1 non-finite"):
         ConstantControl([0.0, math.nan])
     with pytest.raises(ShapeError, match=r"u: expected shape \(n_u,\) or \(B, n_u\), got \(1, 1, 1\)"):
