@@ -136,7 +136,8 @@ def test_a_system_without_declared_positions_is_told_what_to_declare():
     class Bare(DoubleIntegrator):
         position_indices = None
 
-    with pytest.raises(ConfigError, match="position_indices"):
+    with pytest.raises(ConfigError, match=r"^Bare declares no position_indices \(which states are positions\): set the "
+                       r"class attributes position_indices and velocity_indices, or pass joint_indices$"):
         design_lqr_pi(Bare())
     assert design_lqr_pi(Bare(), joint_indices=(0,)).joint_indices == (0,)
 
@@ -146,7 +147,8 @@ def test_a_system_without_declared_positions_is_told_what_to_declare():
     with pytest.raises(ConfigError, match="velocity_indices"):
         design_lqr_pi(Mismatched())
     # underactuated: integrating both positions of the cart-pole with one force is not stabilisable
-    with pytest.raises(ConfigError, match="choose joint_indices"):
+    with pytest.raises(ConfigError, match=r"^CartPole has 2 positions but 1 control\(s\): integral action on every "
+                       r"position is not stabilisable; choose joint_indices \(at most n_u\)$"):
         design_lqr_pi(CartPole())
     assert np.all(design_lqr_pi(CartPole(), joint_indices=(0,)).design.eigenvalues.real < 0)
 
@@ -179,7 +181,7 @@ def test_a_goal_given_in_part_takes_the_rest_from_the_problem():
     np.testing.assert_array_equal(both.design.B, B)
     assert both.control_box is system.control_box
     assert design_lqr_pi(system, clip=False, **PAPER_WEIGHTS).control_box is None
-    with pytest.raises(ConfigError, match=r"x_goal and u_goal must be fully specified \(no NaN\)"):
+    with pytest.raises(ConfigError, match=r"^x_goal and u_goal must be fully specified \(no NaN\) for the LQR design$"):
         design_lqr_pi(system, x_goal=np.r_[problem.x_goal[:5], np.nan], u_goal=problem.u_goal)
 
 
