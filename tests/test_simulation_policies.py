@@ -271,6 +271,14 @@ def test_policies_refuse_bad_shapes_and_settings():
         ConstantControl(torch.zeros(1, 1, 1))
     with pytest.raises(ShapeError, match=r"^ConstantControl holds 3 controls but x has 4 rows"):
         ConstantControl(torch.zeros(3, 1)).initial_aux(torch.zeros(4, 2))
+    good = {"K": [[1.0, 2.0]], "K_i": [[0.5]], "x_goal": [0.0, 0.0], "u_goal": [0.0]}
+    for name in good:  # each argument named at the start of its message
+        with pytest.raises(DTypeError, match=rf"^{name}: expected a numeric array, got str"):
+            LQRPIController(**{**good, name: "zero"}, joint_indices=(0,))
+    with pytest.raises(ShapeError, match=r"^K: expected shape \(n, 3\), got \(1, 2\)"):
+        LQRPIController(**{**good, "x_goal": [0.0, 0.0, 0.0]}, joint_indices=(0,))
+    with pytest.raises(ShapeError, match=r"^K_i: expected shape \(n, 2\), got \(1, 1\)"):
+        LQRPIController(**good, joint_indices=(0, 1))
     with pytest.raises(ShapeError, match=r"disagree in n_u"):
         LQRPIController([[1.0, 2.0]], [[0.5], [0.5]], [0.0, 0.0], [0.0], (0,))
     pi = LQRPIController([[1.0, 2.0]], [[0.5]], [0.0, 0.0], [0.0], (0,))
