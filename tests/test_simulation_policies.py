@@ -271,6 +271,10 @@ def test_policies_refuse_bad_shapes_and_settings():
         ConstantControl(torch.zeros(1, 1, 1))
     with pytest.raises(ShapeError, match=r"^ConstantControl holds 3 controls but x has 4 rows"):
         ConstantControl(torch.zeros(3, 1)).initial_aux(torch.zeros(4, 2))
+    for name in ("K", "x_ref", "u_ref"):
+        args = {"K": [[1.0, 1.0]], "x_ref": [0.0, 0.0], "u_ref": [0.0], name: "zero"}
+        with pytest.raises(DTypeError, match=rf"^{name}: expected a numeric array, got str"):
+            LinearFeedback(**args)
     good = {"K": [[1.0, 2.0]], "K_i": [[0.5]], "x_goal": [0.0, 0.0], "u_goal": [0.0]}
     for name in good:  # each argument named at the start of its message
         with pytest.raises(DTypeError, match=rf"^{name}: expected a numeric array, got str"):
