@@ -165,3 +165,75 @@ def test_rc_params_untouched(tmp_path):
     before = dict(matplotlib.rcParams)
     plots.plot_fig3({"GP": _table(0)}, tmp_path / "fig3.png")
     assert dict(matplotlib.rcParams) == before
+
+
+def _geometry(fig: Figure) -> tuple[int, int]:
+    return fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
+
+
+@pytest.mark.parametrize("system", [ManutecR3(), DoubleIntegrator()], ids=["manutec_r3", "double_integrator"])
+def test_rollout_figures_draw_each_rollout_its_reference_and_the_bounds(tmp_path, capture, system):
+    """The data behind the lines: time in units of the reference's t_f (here 2 s), one colour per
+    rollout for its run and its reference, the state box and its widened bound per panel."""
+    rollouts = _rollouts(system)
+    for ro in rollouts:
+        ro["t"], ro["t_ref"] = 2.0 * ro["t"], 2.0 * ro["t_ref"]
+    colours = plots._colours(len(rollouts))
+    plots.plot_failures(rollouts, system, tmp_path / "failures.png", widening=0.1)
+    fig = capture[-1]
+    assert _geometry(fig) == ((2, 3) if system.n_x == 6 else (2, 1))  # velocities in the second row
+    box = system.state_box
+    for i, ax in enumerate(fig.axes[:system.n_x]):
+        runs = [ln for ln in ax.lines if ln.get_linestyle() == "-" and len(ln.get_xdata()) > 2]
+        refs = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
+        for k, ro in enumerate(rollouts):
+            np.testing.assert_allclose(runs[k].get_xdata(), ro["t"] / 2.0)
+            np.testing.assert_allclose(runs[k].get_ydata(), ro["x"][:, i])
+            np.testing.assert_allclose(refs[k].get_xdata(), ro["t_ref"] / 2.0)
+            np.testing.assert_allclose(refs[k].get_ydata(), ro["x_ref"][:, i])
+            assert runs[k].get_color() == refs[k].get_color() == colours[k]
+        half = 0.5 * (box.upper[i] - box.lower[i])
+        red = sorted(ln.get_ydata()[0] for ln in ax.lines if ln.get_linestyle() == ":" and ln.get_color() == "tab:red")
+        np.testing.assert_allclose(red, [box.lower[i] - 0.1 * half, box.upper[i] + 0.1 * half])
+    name = system.state_names[0]
+    assert [ln.get_label() for ln in fig.axes[0].lines[:4:2]] == [f"r0 (left: {name})", f"r1 (left: {name})"]
+
+    plots.plot_joint_space(rollouts, system, tmp_path / "joint.png")
+    fig = capture[-1]
+    assert _geometry(fig) == ((2, 3) if system.n_x == 6 else (1, 2))
+    for i, ax in enumerate(fig.axes[:system.n_x]):
+        for k, ro in enumerate(rollouts):
+            run, ref = ax.lines[2 * k], ax.lines[2 * k + 1]
+            np.testing.assert_allclose(run.get_xdata(), ro["t"])
+            np.testing.assert_allclose(ref.get_ydata(), ro["x_ref"][:, i])
+            assert run.get_color() == ref.get_color() == colours[k] and ref.get_linestyle() == "--"
+
+
+def test_tip_path_labels_and_colours_each_rollout(tmp_path, capture):
+    system = ManutecR3()
+    rollouts = _rollouts(system, 3)
+    plots.plot_tip_path(rollouts, system, tmp_path / "tip.png")
+    fig = capture[-1]
+    ax = fig.axes[0]
+    colours = plots._colours(3)
+    width, height = fig.get_size_inches()
+    assert height == pytest.approx(0.95 * width)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["r0", "r1", "r2", "goal"]
+    for k in range(3):
+        run, ref = ax.lines[2 * k], ax.lines[2 * k + 1]
+        assert run.get_color() == ref.get_color() == colours[k] and ref.get_linestyle() == "--"
+        assert run.get_linewidth() == 1.0
+    goal = ax.collections[-1]
+    assert goal.get_sizes().tolist() == [40.0] and [c.get_sizes().tolist() for c in ax.collections[:3]] == [[8.0]] * 3
+
+
+def test_state_units_fall_back_to_the_mechanical_convention():
+    class Bare(DoubleIntegrator):
+        state_units = None
+
+    class Anonymous(Bare):
+        position_indices = velocity_indices = None
+
+    assert plots.state_units(Bare()) == ["rad", "rad/s"]
+    assert plots.state_units(Anonymous()) == ["-", "-"]
+    assert plots.state_units(ManutecR3()) == list(ManutecR3().state_units)
