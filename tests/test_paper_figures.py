@@ -237,3 +237,21 @@ def test_state_units_fall_back_to_the_mechanical_convention():
     assert plots.state_units(Bare()) == ["rad", "rad/s"]
     assert plots.state_units(Anonymous()) == ["-", "-"]
     assert plots.state_units(ManutecR3()) == list(ManutecR3().state_units)
+
+
+def test_the_note_counts_what_a_log_axis_cannot_show(tmp_path, capture):
+    table = _table(3)
+    table.loc[2, "final_distance"] = np.nan  # beside row 0's 0.0
+    plots.plot_fig3({"GP": table}, tmp_path / "fig3.png")
+    notes = [t.get_text() for t in capture[-1].axes[0].texts if t.get_gid() == "hidden-note"]
+    assert notes == ["1 value <= 0 and 1 NaN not shown"]
+    plots.plot_fig3({"GP": _table(0), "MC dropout": _table(1)}, tmp_path / "fig3.png")
+    notes = [t.get_text() for t in capture[-1].axes[0].texts if t.get_gid() == "hidden-note"]
+    assert notes == ["2 values <= 0 not shown"]  # summed over the policies
+
+
+def test_a_figure_is_saved_into_new_directories(tmp_path):
+    fig = Figure()
+    fig.add_subplot().plot([0.0, 1.0])
+    path = plots.save_figure(fig, tmp_path / "new" / "deeper" / "fig.png")
+    assert path.is_file() and path.with_suffix(".pdf").is_file()
