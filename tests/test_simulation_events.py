@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from torchtraj.box import Box
-from torchtraj.errors import ConfigError, DTypeError, NonFiniteError, ShapeError
+from torchtraj.errors import DTypeError, NonFiniteError, ShapeError
 from torchtraj.simulation import CallablePolicy, ConstantControl, LinearFeedback, simulate
 from torchtraj.simulation.policies import Policy
 from torchtraj.systems import DoubleIntegrator
@@ -251,8 +251,6 @@ def test_per_row_grids_empty_grids_and_grid_errors():
         simulate(system, ConstantControl([0.0]), x0, 1.0, [0.0, float("nan")])
     with pytest.raises(DTypeError, match=r"^t_eval: expected a numeric array"):
         simulate(system, ConstantControl([0.0]), x0, 1.0, ["start", "end"])
-    with pytest.raises(ConfigError, match=r"^t_eval must be non-negative and sorted"):
-        simulate(system, ConstantControl([0.0]), x0, 1.0, [-0.5, 0.5])
     with pytest.raises(ShapeError, match=r"t_final: expected a float or shape \(2,\), got 3 values"):
         simulate(system, ConstantControl([0.0]), x0, [1.0, 2.0, 3.0])
     with pytest.raises(NonFiniteError, match=r"^t_final: 2 non-finite"):

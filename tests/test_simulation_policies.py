@@ -135,6 +135,7 @@ def test_each_policy_follows_its_formula_and_clips():
     learned = LearnedPolicy(Linear(), system.control_box)
     u = learned(0.0, x)
     assert u.dtype == F64 and learned.n_u == 1
+    np.testing.assert_allclose(u.numpy(), np.clip(x.numpy() @ [[1.0], [-1.0]], -1, 1), atol=1e-6)
 
     class Single:  # a float32 tensor too
         def predict_mean(self, x):
@@ -142,7 +143,6 @@ def test_each_policy_follows_its_formula_and_clips():
 
     assert LearnedPolicy(Single(), system.control_box)(0.0, x).dtype == F64
     assert CallablePolicy(lambda t, x: torch.zeros(x.shape[0], 1, dtype=torch.float32), n_u=1)(0.0, x).dtype == F64
-    np.testing.assert_allclose(u.numpy(), np.clip(x.numpy() @ [[1.0], [-1.0]], -1, 1), atol=1e-6)
 
     pi = LQRPIController([[1.0, 2.0]], [[0.5]], [1.0, 0.0], [0.3], (0,), control_box=None)
     z = torch.tensor([[0.4], [-1.0], [0.0]], dtype=F64)
@@ -378,5 +378,5 @@ def test_simulator_settings_errors_name_the_setting():
         run(system, policy, x0, -1.0)
     with pytest.raises(ShapeError, match=r"t_eval: expected shape \(K,\) or \(1, K\), got \(2, 3\)"):
         run(system, policy, x0, 1.0, t_eval=torch.zeros(2, 3))
-    with pytest.raises(ConfigError, match=r"t_eval must be non-negative"):
+    with pytest.raises(ConfigError, match=r"^t_eval must be non-negative and sorted"):
         run(system, policy, x0, 1.0, t_eval=[-0.1, 0.5])
