@@ -27,6 +27,7 @@ import argparse
 import inspect
 import json
 import logging
+import sys
 import warnings
 from pathlib import Path
 from typing import Literal
@@ -241,6 +242,19 @@ class Workbench:
         return path
 
 
+def _typed_cause(exc: BaseException):
+    """The first torchtraj error in the chain of ``exc`` (causes and contexts), or None."""
+    from torchtraj.errors import TorchTrajError
+
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, TorchTrajError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def _description(method) -> str:
     """A subcommand's description: its docstring without the argument list."""
     doc = docstring_parser.parse(inspect.getdoc(method) or "")
@@ -258,6 +272,9 @@ class TorchTrajCLI(LightningCLI):
     def __init__(self, args=None, run: bool = True, instantiate_only: bool = False):
         self.instantiate_only = instantiate_only
         self._building: str | None = None
+        from torchtraj.configfile import check_config_args
+
+        check_config_args(sys.argv[1:] if args is None else args)  # UTF-8, no key twice: naming file and key
         kwargs = {"prog": "torchtraj", "description": DESCRIPTION,
                   "formatter_class": argparse.RawDescriptionHelpFormatter}
         for name in self.subcommands():
@@ -270,6 +287,15 @@ class TorchTrajCLI(LightningCLI):
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
                                                                    "report", "forget_history")}
+
+    def init_parser(self, **kwargs):
+        parser = super().init_parser(**kwargs)
+        if self._building is None:  # the main parser: `torchtraj --version`
+            from torchtraj.version import __version__
+
+            parser.add_argument("--version", action="version", version=f"torchtraj {__version__}",
+                                help="print torchtraj's version and exit")
+        return parser
 
     def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
         self._building = subcommand
@@ -315,6 +341,17 @@ class TorchTrajCLI(LightningCLI):
         seed = self._get(self.config, "seed_everything", default=None)
         bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
         return bench
+
+    def instantiate_classes(self) -> None:
+        # jsonargparse reports a settings class that refuses its values (a ConfigError from its own
+        # checks) as a ValueError of the union type; raise the settings' own error
+        try:
+            super().instantiate_classes()
+        except (ValueError, TypeError) as exc:
+            cause = _typed_cause(exc)
+            if cause is None:
+                raise
+            raise type(cause)(str(cause)) from exc
 
     def _set_seed(self) -> None:
         if self.subcommand == "fit":
