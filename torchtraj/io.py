@@ -1,11 +1,14 @@
 """Atomic file writes and safe, self-checking torch files.
 
-Atomic writes: a temporary file in the same folder, fsync, then a rename.  An interrupted
-write leaves the old file or the new one, never half of one; every store, checkpoint, log
-and result of torchtraj is written through here.  :func:`atomic_write_many` writes several
-files and renames them in the given order, so a caller chooses an order whose every prefix
-can be recovered (e.g. a data file before the index that lists it).  Every rename goes
-through :func:`_commit`, the single fault-injection point of the kill tests.
+Atomic writes: a temporary file in the same folder, fsync, then a rename and an fsync of the
+folder (so the rename itself survives a power cut).  An interrupted write leaves the old file
+or the new one, never half of one; every store, checkpoint, log and result of torchtraj is
+written through here.  A written file gets the mode ``open()`` would give it, ``0o666`` less
+the process's umask (``mkstemp``'s private 0600 would hide a run from the rest of a group).
+:func:`atomic_write_many` writes several files and renames them in the given order, so a
+caller chooses an order whose every prefix can be recovered (e.g. a data file before the index
+that lists it).  Every rename goes through :func:`_commit`, the single fault-injection point of
+the kill tests.
 
 Torch files of a run directory hold tensors and plain data only (``dict``, ``list``,
 ``str``, numbers, ``None``) and are read with ``torch.load(..., weights_only=True)``:
@@ -36,10 +39,48 @@ def _commit(tmp: str, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _write_tmp(path: Path, data: bytes) -> str:
+def current_umask() -> int:
+    """The process's umask, read without changing it where the system tells it (Linux's
+    ``/proc/self/status``); elsewhere set and restored at once."""
+    try:
+        with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """The mode of a newly written file: what ``open(path, "w")`` would create (``0o666 & ~umask``)."""
+    return 0o666 & ~current_umask()
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (a no-op where folders cannot be opened or synced)."""
+    if os.name == "nt":
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # some network file systems refuse to sync a folder
+        pass
+    finally:
+        os.close(fd)
+
+
+def _write_tmp(path: Path, data: bytes, mode: int) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     try:
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -56,14 +97,16 @@ def atomic_write_many(items: list[tuple[str | os.PathLike, bytes]]) -> list[Path
     A crash leaves a prefix of the renames done (and, after a hard kill, stray ``.*.tmp``
     files, see :func:`remove_stray_tmp`); on an exception the temporary files are removed."""
     pending: list[tuple[str, Path]] = []
+    mode = file_mode()
     try:
         for path, data in items:
             path = Path(path)
-            pending.append((_write_tmp(path, data), path))
+            pending.append((_write_tmp(path, data, mode), path))
         while pending:
             tmp, path = pending[0]
             _commit(tmp, path)
             pending.pop(0)
+            _fsync_dir(path.parent)  # this rename on disk before the next one
     finally:
         for tmp, _ in pending:
             if os.path.exists(tmp):
