@@ -51,7 +51,9 @@ class ManutecR3(ControlSystem):
     """Manutec r3, ``x = (q1, q2, q3, qd1, qd2, qd3)`` [rad, rad/s], ``u`` motor voltages [V].
 
     ``M(q) qdd + c(q, qd) + g(q) = F(u)`` with a point load ``load_mass`` [kg] (0 to 15)
-    at the tip; Coriolis terms from the Christoffel symbols of ``M``.
+    at the tip; Coriolis terms from the Christoffel symbols of ``M``.  ``link_scale`` scales the
+    arm's own (load-free) part of every inertia and gravity coefficient: link masses and inertias
+    off by that factor, for plants that differ from the model (1: the DFVLR model).
     """
 
     state_names = ("q1", "q2", "q3", "qd1", "qd2", "qd3")
@@ -61,24 +63,27 @@ class ManutecR3(ControlSystem):
     state_box = Box.symmetric(X_MAX)
     control_box = Box.symmetric(U_MAX)
 
-    def __init__(self, load_mass: float = 0.0):
-        load_mass = float(load_mass)
+    def __init__(self, load_mass: float = 0.0, link_scale: float = 1.0):
+        load_mass, link_scale = float(load_mass), float(link_scale)
         if not 0.0 <= load_mass <= 15.0:
             raise ValueError(f"load_mass must lie in [0, 15] kg, got {load_mass}")
-        self.load_mass = load_mass
+        if not 0.0 < link_scale < np.inf:
+            raise ValueError(f"link_scale must be positive and finite, got {link_scale}")
+        self.load_mass, self.link_scale = load_mass, link_scale
 
     def config(self) -> dict:
-        return {"load_mass": self.load_mass}
+        # link_scale only when it is not the model's, so that the nominal arm's records stay as they were
+        return {"load_mass": self.load_mass, **({"link_scale": self.link_scale} if self.link_scale != 1.0 else {})}
 
     # --- model terms, component-wise in any namespace ---------------------------------
     def _coefficients(self):
-        m = self.load_mass
+        m, s = self.load_mass, getattr(self, "link_scale", 1.0)
         return dict(
-            a0=31.84621805 + 0.6052 * m, a1=9.76970625 + 0.125 * m, a2=6.0903 + 0.49 * m,
-            a3=3.8352406 + 0.4802 * m, b1=3.29639, b2=0.0110568,
-            c0=85.2298937 + 1.2104 * m, c1=12.1806 + 0.98 * m,
-            d0=7.9484812 + 0.9604 * m, e0=12.5504812 + 0.9604 * m,
-            g2=409.395825 + 4.905 * m, g3=119.491686 + 9.6138 * m,
+            a0=31.84621805 * s + 0.6052 * m, a1=9.76970625 * s + 0.125 * m, a2=6.0903 * s + 0.49 * m,
+            a3=3.8352406 * s + 0.4802 * m, b1=3.29639 * s, b2=0.0110568 * s,
+            c0=85.2298937 * s + 1.2104 * m, c1=12.1806 * s + 0.98 * m,
+            d0=7.9484812 * s + 0.9604 * m, e0=12.5504812 * s + 0.9604 * m,
+            g2=409.395825 * s + 4.905 * m, g3=119.491686 * s + 9.6138 * m,
         )
 
     def mass_matrix_terms(self, q, ops):

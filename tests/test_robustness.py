@@ -1,0 +1,274 @@
+"""Policies under a real controller's conditions: the sampled-data closed loop (zero-order hold, delay,
+measurement noise, input disturbances), plants that differ from the model, and robustness sweeps.
+
+The numbers checked here are closed forms: the exact discretisation of the double integrator, the
+delay margin of a sampled integrator (Levin & May), the steady state of a PI loop under a constant
+disturbance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+import torch
+
+from torchtraj.box import Box
+from torchtraj.errors import ConfigError, NonFiniteError, ShapeError
+from torchtraj.problem import PointToPointProblem
+from torchtraj.simulation import Handover, LinearFeedback, simulate
+from torchtraj.simulation.lqr import design_lqr_pi
+from torchtraj.simulation.sampled import Disturbance, simulate_sampled
+from torchtraj.systems import DoubleIntegrator, ManutecR3, Pendulum, as_system, system_spec
+from torchtraj.systems.perturbed import Friction, InputGain
+
+F64 = {"dtype": torch.float64}
+K_DI = np.array([[1.0, 2.0]])  # u = -(p + 2 v): a double pole at -1
+
+
+def free_double_integrator() -> DoubleIntegrator:
+    return DoubleIntegrator(u_max=1e9, x_max=(1e9, 1e9))
+
+
+def linear(K=K_DI, box=None) -> LinearFeedback:
+    return LinearFeedback(K, [0.0] * np.shape(K)[1], [0.0] * np.shape(K)[0], box)
+
+
+def exact_discretisation(A, B, h):
+    """``(Phi, Gamma)`` of ``x_{k+1} = Phi x_k + Gamma u_k`` (zero-order hold), by one matrix exponential."""
+    n, m = B.shape
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
+    return M[:n, :n], M[:n, n:]
+
+
+class Integrator(DoubleIntegrator):
+    """``xdot = u``: the first-order plant of the delay-margin test."""
+
+    state_names, state_units, control_names = ("x",), ("m",), ("u",)
+    position_indices = velocity_indices = None
+
+    def __init__(self):
+        self.state_box, self.control_box = Box.symmetric([1e6]), Box.symmetric([1e9])
+
+    def config(self):
+        return {}
+
+    def rhs(self, x, u, ops):
+        return [u[0] + 0 * x[0]]
+
+    def point_to_point(self):
+        return PointToPointProblem(x_start=[1.0], x_goal=[0.0], state_box=self.state_box,
+                                   control_box=self.control_box, final_time_bounds=(0.1, 1.0))
+
+
+# ---------------------------------------------------------------------------------------------- sampled data
+@pytest.mark.parametrize("delay", [0, 2])
+def test_sampled_loop_equals_the_exact_discretisation(delay):
+    h, n = 0.1, 60
+    x0 = torch.tensor([[1.0, 0.0], [0.3, -0.5]], **F64)
+    res = simulate_sampled(free_double_integrator(), linear(), x0, n * h, sample_time=h, delay=delay, max_step=h,
+                           check_box=False)
+    Phi, Gamma = exact_discretisation(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), h)
+    xs, us = [x0.numpy()], []
+    for k in range(n):
+        u_cmd = -xs[max(k - delay, 0)] @ K_DI.T  # before the first delayed command: the first command
+        us.append(u_cmd)
+        xs.append(xs[-1] @ Phi.T + u_cmd @ Gamma.T)
+    expected = np.stack(xs, 1)
+    assert res.event == ["horizon", "horizon"] and res.n_samples.tolist() == [n, n]
+    assert np.abs(res.x.numpy() - expected).max() < 1e-10
+    assert np.abs(res.x_final.numpy() - expected[:, -1]).max() < 1e-10
+    assert np.abs(res.u[:, :n].numpy() - np.stack(us, 1)).max() < 1e-10
+    assert torch.allclose(res.t[0], torch.arange(n + 1, **F64) * h)
+    assert res.settings["sample_time"] == h and res.settings["delay"] == delay
+
+
+def test_sampled_loop_converges_to_the_continuous_one_as_h_goes_to_zero():
+    system, policy = DoubleIntegrator(), linear(box=DoubleIntegrator().control_box)  # saturates at first
+    x0 = torch.tensor([[2.0, 1.0], [-1.0, 0.5]], **F64)
+    grid = torch.linspace(0.0, 2.0, 5, **F64)
+    cont = simulate(system, policy, x0, 2.0, grid, rtol=1e-11, atol=1e-12, max_step=0.01).x
+    errors = []
+    for h in (0.1, 0.01, 0.001):
+        res = simulate_sampled(system, policy, x0, 2.0, sample_time=h, record_every=round(0.5 / h))
+        errors.append(float((res.x - cont).abs().max()))
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[0] / errors[1] > 5 and errors[1] / errors[2] > 5  # first order in h (the hold lags h / 2)
+    assert errors[2] < 5e-3
+
+
+def test_delay_sweep_finds_the_analytic_delay_margin():
+    """``xdot = -k x(t - D h)`` sampled at ``h``: ``x_{k+1} = x_k - a x_{k-D}`` with ``a = k h`` is stable
+    iff ``a < 2 sin(pi / (2 (2 D + 1)))`` (Levin & May 1976).  For ``k = 1``, ``h = 0.1`` the first unstable
+    delay is ``D = 16`` samples (the continuous-time margin ``k tau < pi / 2`` gives 15.7 samples)."""
+    k_gain, h = 1.0, 0.1
+    delays = torch.arange(10, 21)
+    analytic = next(d for d in range(100) if k_gain * h >= 2 * math.sin(math.pi / (2 * (2 * d + 1))))
+    assert analytic == 16 and abs(analytic - math.pi / 2 / (k_gain * h)) < 1
+    x0 = torch.ones(len(delays), 1, **F64)
+    res = simulate_sampled(Integrator(), linear([[k_gain]]), x0, 200.0, sample_time=h, delay=delays, max_step=h,
+                           record_every=None)
+    grows = res.x_final[:, 0].abs() > 1.0
+    found = int(delays[grows.nonzero()[0, 0]])
+    assert not grows[delays < found].any() and grows[delays >= found].all()
+    assert abs(found - analytic) <= 1
+    assert res.settings["delay"] == delays.tolist()
+
+
+def test_delay_in_seconds_is_a_whole_number_of_samples():
+    x0 = torch.tensor([[1.0, 0.0]], **F64)
+    a = simulate_sampled(free_double_integrator(), linear(), x0, 1.0, sample_time=0.05, delay_time=0.15, max_step=0.05)
+    b = simulate_sampled(free_double_integrator(), linear(), x0, 1.0, sample_time=0.05, delay=3, max_step=0.05)
+    assert torch.equal(a.x, b.x)
+    with pytest.raises(ConfigError, match="whole number of samples"):
+        simulate_sampled(free_double_integrator(), linear(), x0, 1.0, sample_time=0.05, delay_time=0.12)
+
+
+def test_measurement_and_disturbance_noise_are_reproducible_under_the_seed():
+    system, policy = DoubleIntegrator(), linear(box=DoubleIntegrator().control_box)
+    x0 = torch.tensor([[1.0, 0.0], [0.5, 0.2], [0.5, 0.2]], **F64)
+    noisy = {"sample_time": 0.01, "noise_std": [1e-2, 2e-2], "record_every": 10}
+
+    def run(seed, dseed=0, **kw):
+        dist = Disturbance(noise_std=0.05, noise_bandwidth=5.0, seed=dseed)
+        return simulate_sampled(system, policy, x0, 2.0, noise_seed=seed, disturbance=dist, **{**noisy, **kw})
+
+    a, b, c, d = run(3), run(3), run(4), run(3, dseed=1)
+    assert torch.equal(a.x, b.x) and a.event == b.event
+    assert not torch.allclose(a.x, c.x) and not torch.allclose(a.x, d.x)
+    clean = simulate_sampled(system, policy, x0, 2.0, sample_time=0.01, record_every=10)
+    assert (a.x - clean.x).abs().max() > 1e-4  # the noise acts
+    assert not torch.equal(a.x[1], a.x[2])  # rows draw their own noise
+    assert a.settings["noise_seed"] == 3 and a.settings["noise_std"] == [1e-2, 2e-2]
+    assert a.settings["disturbance"]["seed"] == 0 and a.settings["disturbance"]["noise_bandwidth"] == 5.0
+    # per-row noise levels: a row without noise is the clean rollout
+    rows = simulate_sampled(system, policy, x0, 2.0, sample_time=0.01, record_every=10, noise_std=[[0.0], [0.1], [0.0]])
+    assert torch.equal(rows.x[0], clean.x[0]) and torch.equal(rows.x[2], clean.x[2])
+    assert not torch.equal(rows.x[1], clean.x[1])
+
+
+def test_a_step_disturbance_acts_from_its_time_on():
+    system, policy = free_double_integrator(), linear()
+    x0 = torch.zeros(1, 2, **F64)
+    res = simulate_sampled(system, policy, x0, 2.0, sample_time=0.1, max_step=0.1,
+                           disturbance={"step": 0.5, "step_time": 1.0})
+    assert float(res.x[0, :11].abs().max()) == 0.0 and float(res.x[0, -1, 0]) > 0.1
+
+
+def test_pi_handover_rejects_a_constant_torque_disturbance_and_proportional_feedback_does_not():
+    arm = ManutecR3()
+    pi = design_lqr_pi(arm)
+    K = pi.design.K
+    switched = Handover().build(arm, LinearFeedback(K, arm.x_goal, arm.u_goal, arm.control_box))
+    proportional = LinearFeedback(K, arm.x_goal, arm.u_goal, arm.control_box)
+    d = torch.tensor([0.2, -0.3, 0.25], **F64)  # volts: the joint torques GEAR * d
+    x0 = torch.tensor(arm.x_goal, **F64).unsqueeze(0)
+    common = {"sample_time": 0.02, "max_step": 0.02, "disturbance": Disturbance(constant=d.tolist()),
+              "goal": arm.x_goal, "stop_at_goal": False, "record_every": None}
+    with_pi = simulate_sampled(arm, switched, x0, 25.0, **common)
+    without = simulate_sampled(arm, proportional, x0, 25.0, **common)
+    assert with_pi.event == without.event == ["horizon"]
+    assert int(with_pi.mode_final[0]) == 1  # the PI controller all along
+    # the integral state converges to the value whose action cancels the disturbance: K_i z = d
+    cancel = with_pi.aux_final[0] @ torch.as_tensor(pi.design.K_i, **F64).T
+    assert torch.allclose(cancel, d, atol=1e-5)
+    assert float((with_pi.x_final[0] - x0[0]).norm()) < 1e-5
+    # the proportional law settles at the offset where its action balances d: (A - B K) dx = -B d
+    A, B = pi.design.A, pi.design.B
+    offset = np.linalg.solve(A - B @ K, -B @ d.numpy())
+    assert np.linalg.norm(offset) > 1e-2
+    assert np.allclose(without.x_final[0].numpy() - arm.x_goal, offset, atol=0.1 * np.linalg.norm(offset))  # nonlinear
+
+
+def test_no_perturbation_and_a_fine_rate_converge_to_the_continuous_handover():
+    system = DoubleIntegrator()
+    handover = Handover(Q_x=[10.0, 1.0], Q_u=1.0, Q_i=10.0, c_in=0.3, c_out=2.0)
+    policy = handover.build(system, linear(box=system.control_box))
+    x0 = torch.tensor([[1.0, 0.0], [-0.8, 0.6]], **F64)
+    goal = [0.0, 0.0]
+    cont = simulate(system, policy, x0, 9.0, goal=goal, reach_tol=1e-3, rtol=1e-10, atol=1e-12)
+    assert cont.event == ["reached_goal", "reached_goal"]
+    errors = []
+    for h in (0.05, 0.01):
+        res = simulate_sampled(system, policy, x0, 9.0, sample_time=h, goal=goal, reach_tol=1e-3, record_every=None)
+        assert res.event == cont.event
+        assert torch.allclose(res.switch_time, cont.switch_time, atol=2 * h)
+        errors.append(float((res.event_time - cont.event_time).abs().max()))
+    assert errors[1] < errors[0] / 2.5 and errors[1] < 0.05  # first order in h
+
+
+# ---------------------------------------------------------------------------------------------- bad input
+class Untouchable(DoubleIntegrator):
+    def _torch_dynamics(self, x, u):
+        raise AssertionError("simulated although the settings were bad")
+
+
+@pytest.mark.parametrize(("kwargs", "error", "match"), [
+    ({"sample_time": -0.01}, ConfigError, "positive"),
+    ({"sample_time": 0.0}, ConfigError, "positive"),
+    ({"sample_time": math.nan}, NonFiniteError, "finite"),
+    ({"delay": 1.5}, ConfigError, "whole number"),
+    ({"delay": -1}, ConfigError, "non-negative"),
+    ({"delay_time": 0.015}, ConfigError, "whole number"),
+    ({"noise_std": math.nan}, NonFiniteError, "noise_std"),
+    ({"noise_std": [1e-3, math.inf]}, NonFiniteError, "noise_std"),
+    ({"noise_std": -1e-3}, ConfigError, "non-negative"),
+    ({"noise_std": [1e-3, 1e-3, 1e-3]}, ShapeError, "noise_std"),
+    ({"disturbance": {"constant": math.inf}}, NonFiniteError, "constant"),
+    ({"disturbance": {"noise_std": math.nan}}, NonFiniteError, "noise_std"),
+    ({"disturbance": {"amplitude": 1.0}}, ConfigError, "unknown disturbance"),
+    ({"max_step": 0.0}, ConfigError, "max_step"),
+    ({"model": Pendulum()}, None, None),  # same dimensions: fine
+    ({"model": ManutecR3()}, ShapeError, "dimensions"),
+])
+def test_bad_settings_raise_before_any_simulation(kwargs, error, match):
+    x0 = torch.tensor([[1.0, 0.0]], **F64)
+    settings = {"sample_time": 0.01, **kwargs}
+    if error is None:
+        with pytest.raises(AssertionError, match="simulated"):
+            simulate_sampled(Untouchable(), linear(), x0, 1.0, **settings)
+        return
+    with pytest.raises(error, match=match):
+        simulate_sampled(Untouchable(), linear(), x0, 1.0, **settings)
+
+
+def test_a_plant_with_other_dimensions_is_refused():
+    x0 = torch.tensor([[1.0, 0.0]], **F64)
+    with pytest.raises(ShapeError, match="controls"):
+        simulate_sampled(Untouchable(), linear(np.ones((2, 2))), x0, 1.0, sample_time=0.01)
+    with pytest.raises(ShapeError, match="x0"):
+        simulate_sampled(ManutecR3(), linear(np.ones((3, 6))), x0, 1.0, sample_time=0.01)
+
+
+# ---------------------------------------------------------------------------------------------- plants
+def test_plant_perturbations_of_the_manutec_r3():
+    g = torch.Generator().manual_seed(0)
+    x = 0.5 * torch.randn(5, 6, generator=g, **F64)
+    u = torch.randn(5, 3, generator=g, **F64)
+    nominal = ManutecR3()
+    # without a load, scaling every link mass and inertia by s is the same as dividing the torques by s
+    scaled = ManutecR3(link_scale=1.3)
+    assert torch.allclose(scaled.dynamics(x, u), nominal.dynamics(x, u / 1.3), rtol=1e-12, atol=1e-12)
+    assert torch.allclose(InputGain(nominal, 1 / 1.3).dynamics(x, u), scaled.dynamics(x, u), rtol=1e-12, atol=1e-12)
+    assert torch.equal(ManutecR3(link_scale=1.0).dynamics(x, u), nominal.dynamics(x, u))
+    assert ManutecR3().config() == {"load_mass": 0.0}  # the nominal arm's records stay as they were
+    assert as_system(system_spec(scaled)).config() == {"load_mass": 0.0, "link_scale": 1.3}
+    with pytest.raises(ValueError, match="link_scale"):
+        ManutecR3(link_scale=0.0)
+    # friction: u - (b v + c tanh(v / w)) on each joint, in torch (fused) and CasADi alike
+    rough = Friction(ManutecR3(load_mass=2.0), viscous=[0.1, 0.2, 0.3], coulomb=0.05, width=0.02)
+    v = x[:, 3:]
+    tau = torch.tensor([0.1, 0.2, 0.3], **F64) * v + 0.05 * torch.tanh(v / 0.02)
+    assert torch.allclose(rough.dynamics(x, u), ManutecR3(load_mass=2.0).dynamics(x, u - tau), rtol=1e-12, atol=1e-12)
+    casadi = np.asarray(rough.casadi_dynamics()(x[0].numpy(), u[0].numpy())).ravel()
+    assert np.allclose(casadi, rough.dynamics(x[0], u[0]).numpy(), rtol=1e-12, atol=1e-12)
+    assert torch.equal(Friction(nominal).dynamics(x, u), nominal.dynamics(x, u))
+    rebuilt = as_system(system_spec(rough))
+    assert isinstance(rebuilt, Friction) and rebuilt.config() == rough.config()
+    assert np.allclose(rebuilt.holding_control(rough.x_goal), ManutecR3(load_mass=2.0).holding_control(rough.x_goal))
+    assert rough.point_to_point().name == nominal.point_to_point().name
+    with pytest.raises(ConfigError, match="viscous"):
+        Friction(nominal, viscous=[1.0, 2.0])
+    with pytest.raises(ConfigError, match="one velocity per control"):
+        Friction(Integrator())
