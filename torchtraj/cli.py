@@ -7,7 +7,6 @@
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
-    torchtraj export --policy runs/quickstart --out policy.pt2      # a torch-only file of the learned law
     torchtraj forget_history --run_dir results/curves/halton__ensemble__seed0/run   # resume without approximators/
     torchtraj fit --config ... --print_config                   # the full resolved config
 
@@ -34,6 +33,7 @@ from pathlib import Path
 from typing import Literal
 
 import docstring_parser
+from jsonargparse import ActionConfigFile
 from lightning.pytorch.cli import LightningCLI
 
 from approximators import Approximator, DataFilter
@@ -204,29 +204,6 @@ class Workbench:
         A run directory kept or copied without its approximators/ folder (large; results/ keeps
         only approximator.pt and checkpoint.pt) refuses to resume, because checkpoint.pt lists those
         files.  This removes the missing ones from the listing (existing files are still verified);
-    def export(self, model: None = None, datamodule: None = None, *, policy: Path, out: Path,
-               overwrite: bool = False, attempt: int | None = None, budget: int | None = None) -> Path:
-        """Export a run's learned policy as a file that runs with torch alone.
-
-        The file (a torch.export program with a JSON record) computes u = clip(mean(x)) for states
-        x (B, n_x): the approximator's mean with its input and output scaling, clipped to the control
-        box; it also records the state and control names, the boxes, the LQR-PI hand-over gains, the
-        torchtraj version and commit and probe states to verify on load.  Load it with
-        torchtraj.exported.load_exported (or Controller.from_file for a control loop).
-
-        Args:
-            policy: the run directory.
-            out: the file to write (e.g. policy.pt2).
-            overwrite: replace out if it exists.
-            attempt: export the approximator after this (0-based) attempt instead of the last.
-            budget: export the approximator after the attempt that completed budget successful trajectories.
-        """
-        from torchtraj.experiment import export_run
-
-        path = export_run(policy, out, overwrite, attempt=attempt, budget=budget)
-        print(f"exported {policy} to {path}")
-        return path
-
         continuing stays exact, but the run can no longer be evaluated at those attempts.
 
         Args:
@@ -279,6 +256,19 @@ def _typed_cause(exc: BaseException):
     return None
 
 
+class ConfigFileOrName(ActionConfigFile):
+    """``--config``: a file, a YAML string, or the name of a configuration shipped with torchtraj."""
+
+    def __call__(self, parser, cfg, values, option_string=None):
+        from torchtraj.configfiles import find_config
+
+        if isinstance(values, str) and "\n" not in values and not values.lstrip().startswith("{"):
+            found = find_config(values)
+            if found is not None:
+                values = str(found)
+        super().__call__(parser, cfg, values, option_string)
+
+
 def _description(method) -> str:
     """A subcommand's description: its docstring without the argument list."""
     doc = docstring_parser.parse(inspect.getdoc(method) or "")
@@ -296,9 +286,6 @@ class TorchTrajCLI(LightningCLI):
     def __init__(self, args=None, run: bool = True, instantiate_only: bool = False):
         self.instantiate_only = instantiate_only
         self._building: str | None = None
-        from torchtraj.configfile import check_config_args
-
-        check_config_args(sys.argv[1:] if args is None else args)  # UTF-8, no key twice: naming file and key
         kwargs = {"prog": "torchtraj", "description": DESCRIPTION,
                   "formatter_class": argparse.RawDescriptionHelpFormatter}
         for name in self.subcommands():
@@ -310,10 +297,16 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "export", "forget_history")}
+                                                                   "report", "forget_history")}
 
     def init_parser(self, **kwargs):
-        parser = super().init_parser(**kwargs)
+        import lightning.pytorch as pl
+
+        kwargs.setdefault("dump_header", [f"lightning.pytorch=={pl.__version__}"])
+        parser = self.parser_class(**kwargs)
+        parser.add_argument("-c", "--config", action=ConfigFileOrName,
+                            help="a YAML config file, or the name of one shipped with torchtraj (`torchtraj configs "
+                                 "list`, e.g. manutec_r3_fast); repeatable, later ones override earlier ones")
         if self._building is None:  # the main parser: `torchtraj --version`
             from torchtraj.version import __version__
 
@@ -341,6 +334,7 @@ class TorchTrajCLI(LightningCLI):
         parser.add_argument("--trainer", type=dict | None, default=None, help=argparse.SUPPRESS)
 
     def before_instantiate_classes(self) -> None:
+        self._resolve_references()
         if self.subcommand != "fit":
             return
         config = self.config["fit"]
@@ -358,6 +352,34 @@ class TorchTrajCLI(LightningCLI):
                 config["run"][key] = value
         if "trainer" in config:
             del config["trainer"]
+
+    #: settings files a subcommand's config may name, read against the config's folder (fit: stored
+    #: resolved, as the settings themselves, in RUN_DIR/config.yaml)
+    REFERENCES = {"fit": ("handover",), "evaluate": ("handover_settings",)}
+
+    def _resolve_references(self) -> None:
+        """Each settings file a config names, looked up next to the configs given (the latest first),
+        in the working directory and among the shipped configs (:func:`torchtraj.configfiles.resolve_reference`)."""
+        from torchtraj.configfiles import resolve_reference
+        from torchtraj.errors import ConfigError
+        from torchtraj.simulation.handover import read_settings_file
+
+        config = self.config[self.subcommand]
+        bases = [Path(getattr(p, "absolute", p)).parent for p in reversed(config.get("config") or [])]
+        for key in self.REFERENCES.get(self.subcommand, ()):
+            value = config.get(key)
+            if not isinstance(value, (str, Path)):
+                continue
+            found = resolve_reference(value, bases)
+            if found is None:
+                raise ConfigError(f"{key}: {value} does not exist (looked next to the config, in the working "
+                                  "directory and among the configs shipped with torchtraj)")
+            if self.subcommand == "fit":  # the settings themselves: config.yaml replays from anywhere
+                from jsonargparse import Namespace
+
+                config[key] = Namespace(**Handover.from_dict(read_settings_file(found)).to_dict())
+            else:
+                config[key] = str(found)
 
     def instantiate_trainer(self, **kwargs):
         run = self._get(self.config_init, "run", default=None) if self.subcommand == "fit" else None
@@ -395,6 +417,12 @@ def main(args=None) -> None:
     """The command line (the console script is :func:`torchtraj.console.main`, which applies the
     thread settings before torch loads)."""
     configure_threads()
+    argv = sys.argv[1:] if args is None else list(args)
+    if argv[:1] == ["configs"]:  # the shipped configurations: not a LightningCLI subcommand
+        from torchtraj.configfiles import main as configs_main
+
+        configs_main(argv[1:])
+        return
     TorchTrajCLI(args=args)
 
 

@@ -150,33 +150,6 @@ def evaluate_run(policy, testset, out_dir, **settings) -> dict:
 
 
 # --- configs: the objects of a fit config, without the command line ------------------------
-def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = None,
-               budget: int | None = None) -> Path:
-    """Export the policy of the run directory ``policy`` (after ``attempt`` or ``budget``, default its
-    last) to the torch-only file ``out`` (:func:`torchtraj.export.export_policy`); returns the path.
-
-    An :class:`~torchtraj.errors.ExportError` for a run without a trained approximator, an
-    unbounded control box or an existing ``out`` without ``overwrite``."""
-    from torchtraj.errors import ExportError, StoreError
-    from torchtraj.export import export_policy
-    from torchtraj.learning.rundir import RunDirectory
-    from torchtraj.policy import load_policy
-
-    run = RunDirectory(policy)
-    if Path(out).exists() and not overwrite:
-        raise ExportError(f"{out} exists; pass --overwrite to replace it")
-    if not run.info.is_file():
-        raise ExportError(f"{run.root} is not a torchtraj run directory (no {run.info.name})")
-    if attempt is None and budget is None and not run.latest_approximator.is_file():
-        raise ExportError(f"{run.root} has no trained approximator ({run.latest_approximator.name} missing): "
-                          "the run stopped before its first fit; continue it with torchtraj fit")
-    try:
-        trained = load_policy(run.root, attempt, budget=budget)
-    except StoreError as exc:
-        raise ExportError(f"{run.root}: no trained approximator to export ({exc})") from exc
-    return export_policy(trained, out, overwrite, source=str(run.root))
-
-
 def fit_settings(
     system: ControlSystem | None = None,
     problem: dict | None = None,
@@ -243,6 +216,23 @@ def _dotted(overrides: dict) -> dict:
     return out
 
 
+def _resolve_handover(data: dict, base: Path | None) -> dict:
+    """``data`` with a hand-over settings file it names replaced by the settings it holds (looked up
+    next to the config, in the working directory, among the shipped configs), so the resolved config
+    replays from any directory."""
+    ref = data.get("handover")
+    if not isinstance(ref, (str, Path)):
+        return data
+    from torchtraj.configfiles import resolve_reference
+    from torchtraj.simulation.handover import read_settings_file
+
+    found = resolve_reference(ref, [base] if base is not None else [])
+    if found is None:
+        raise ConfigError(f"handover: {ref} does not exist (looked next to the config, in the working directory "
+                          "and among the configs shipped with torchtraj)")
+    return {**data, "handover": read_settings_file(found)}
+
+
 def _accepts_seed(class_path: str) -> bool:
     klass = import_subclass(class_path, Approximator, ConfigError)
     return "seed" in inspect.signature(klass.__init__).parameters
@@ -261,6 +251,7 @@ def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = N
         data = config if isinstance(config, dict) else yaml.safe_load(Path(config).read_text())
         if not isinstance(data, dict):
             raise ConfigError(f"{config}: a fit config is a mapping")
+        data = _resolve_handover(data, None if isinstance(config, dict) else Path(config).parent)
         if "trainer" in data:  # the run group's name before 0.3
             import warnings
 

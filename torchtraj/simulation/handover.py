@@ -104,6 +104,10 @@ def read_settings_file(path) -> dict:
     import yaml
 
     path = Path(path)
+    if not path.is_file() and not path.is_absolute():  # a shipped file (configs/handover/...) from anywhere
+        from torchtraj.configfiles import resolve_reference
+
+        path = resolve_reference(path) or path
     if not path.is_file():
         raise ConfigError(f"hand-over settings file {path} does not exist")
     data = yaml.safe_load(path.read_text()) or {}
