@@ -7,6 +7,7 @@
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
+    torchtraj export --policy runs/quickstart --out policy.pt2      # a torch-only file of the learned law
     torchtraj forget_history --run_dir results/curves/halton__ensemble__seed0/run   # resume without approximators/
     torchtraj fit --config ... --print_config                   # the full resolved config
 
@@ -57,7 +58,7 @@ Start with `bash scripts/quickstart.sh` or `torchtraj fit --config configs/manut
 class Workbench:
     """The run's settings (the ``run`` group of a fit config) and the subcommands that use them."""
 
-    def __init__(self, run_dir: Path = Path("runs/default"), progress: bool = True,
+    def __init__(self, run_dir: str = "runs/default", progress: bool = True,
                  logger: Literal["csv", "tensorboard", "none"] | dict = "csv", log_level: str = "INFO"):
         """The run's settings.
 
@@ -71,6 +72,11 @@ class Workbench:
                 lightning_logs and 0: one log across resumes).
             log_level: level of torchtraj's log messages (DEBUG, INFO, WARNING, ...).
         """
+        if not str(run_dir).strip():  # Path("") is the working directory
+            from torchtraj.errors import ConfigError
+
+            raise ConfigError("run.run_dir must name a directory, got an empty string (the run would write into "
+                              "the working directory); give e.g. --run.run_dir runs/mine")
         self.run_dir = Path(run_dir)
         self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
@@ -198,6 +204,29 @@ class Workbench:
         print(f"learning curve written to {path}")
         return path
 
+    def export(self, model: None = None, datamodule: None = None, *, policy: Path, out: Path,
+               overwrite: bool = False, attempt: int | None = None, budget: int | None = None) -> Path:
+        """Export a run's learned policy as a file that runs with torch alone.
+
+        The file (a torch.export program with a JSON record) computes u = clip(mean(x)) for states
+        x (B, n_x): the approximator's mean with its input and output scaling, clipped to the control
+        box; it also records the state and control names, the boxes, the LQR-PI hand-over gains, the
+        torchtraj version and commit and probe states to verify on load.  Load it with
+        torchtraj.exported.load_exported (or Controller.from_file for a control loop).
+
+        Args:
+            policy: the run directory.
+            out: the file to write (e.g. policy.pt2).
+            overwrite: replace out if it exists.
+            attempt: export the approximator after this (0-based) attempt instead of the last.
+            budget: export the approximator after the attempt that completed budget successful trajectories.
+        """
+        from torchtraj.experiment import export_run
+
+        path = export_run(policy, out, overwrite, attempt=attempt, budget=budget)
+        print(f"exported {policy} to {path}")
+        return path
+
     def forget_history(self, model: None = None, datamodule: None = None, *, run_dir: Path) -> list[str]:
         """Let a run continue without the per-attempt approximators it no longer has.
 
@@ -241,6 +270,22 @@ class Workbench:
         path = write_report(**kwargs)
         print(f"report written to {path}")
         return path
+
+    def robustness(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
+        """Sweep one perturbation's magnitude for one or several policies on the same test-set starts.
+
+        The perturbation is the plant (another load mass, link scale, friction: a system by class_path
+        with init_args and the parameter swept), the control sample time, the delay, the measurement
+        noise or an input disturbance, on top of base conditions of the same kinds.  Writes
+        robustness.csv, per_trajectory.csv, summary.json (every setting and seed, the margins) and
+        robustness.png to out_dir and prints each policy's margin: the largest magnitude with reach
+        (with the hand-over; success without) at or above margin_level.
+        """
+        from torchtraj.evaluation.robustness import robustness
+
+        summary = robustness(**kwargs)
+        print(json.dumps({"margin": summary["margins"], "metric": summary["metric"]}, indent=1))
+        return summary
 
 
 def _typed_cause(exc: BaseException):
@@ -297,7 +342,8 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "forget_history")}
+                                                                   "report", "export", "forget_history",
+                                                                   "robustness")}
 
     def init_parser(self, **kwargs):
         import lightning.pytorch as pl
