@@ -42,9 +42,15 @@ def test_default_radii_are_three_percent_of_the_position_half_widths_and_four_ti
     c_in0, c_out0 = Handover(joint_indices=[0], c_out=5.0).radii(system)
     assert c_in0 == pytest.approx(0.03 * half[0], rel=1e-15) and c_out0 == 5.0
     assert Handover(c_in=0.2).radii(system) == (0.2, pytest.approx(0.8))
-    for c_in, c_out in ((0.0, 1.0), (0.5, 0.5), (0.6, 0.5), (-0.1, 0.5)):
-        with pytest.raises(ConfigError, match=r"need 0 < c_in < c_out"):
-            Handover(c_in=c_in, c_out=c_out).radii(system)
+    # radii given are refused when the settings are made; a scaled c_in above a given c_out for the system
+    for c_in, c_out in ((0.0, 1.0), (-0.1, 0.5)):
+        with pytest.raises(ConfigError, match=r"^handover\.c_in must be a positive finite number"):
+            Handover(c_in=c_in, c_out=c_out)
+    for c_in, c_out in ((0.5, 0.5), (0.6, 0.5)):
+        with pytest.raises(ConfigError, match=r"^handover\.c_in must be below handover\.c_out"):
+            Handover(c_in=c_in, c_out=c_out)
+    with pytest.raises(ConfigError, match=r"need 0 < c_in < c_out"):
+        Handover(c_out=1e-6).radii(system)
 
 
 def test_settings_round_trip_through_dicts_files_and_replace(tmp_path):

@@ -7,7 +7,6 @@
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
-    torchtraj export --policy runs/quickstart --out policy.pt2      # a torch-only file of the learned law
     torchtraj forget_history --run_dir results/curves/halton__ensemble__seed0/run   # resume without approximators/
     torchtraj fit --config ... --print_config                   # the full resolved config
 
@@ -204,29 +203,6 @@ class Workbench:
         print(f"learning curve written to {path}")
         return path
 
-    def export(self, model: None = None, datamodule: None = None, *, policy: Path, out: Path,
-               overwrite: bool = False, attempt: int | None = None, budget: int | None = None) -> Path:
-        """Export a run's learned policy as a file that runs with torch alone.
-
-        The file (a torch.export program with a JSON record) computes u = clip(mean(x)) for states
-        x (B, n_x): the approximator's mean with its input and output scaling, clipped to the control
-        box; it also records the state and control names, the boxes, the LQR-PI hand-over gains, the
-        torchtraj version and commit and probe states to verify on load.  Load it with
-        torchtraj.exported.load_exported (or Controller.from_file for a control loop).
-
-        Args:
-            policy: the run directory.
-            out: the file to write (e.g. policy.pt2).
-            overwrite: replace out if it exists.
-            attempt: export the approximator after this (0-based) attempt instead of the last.
-            budget: export the approximator after the attempt that completed budget successful trajectories.
-        """
-        from torchtraj.experiment import export_run
-
-        path = export_run(policy, out, overwrite, attempt=attempt, budget=budget)
-        print(f"exported {policy} to {path}")
-        return path
-
     def forget_history(self, model: None = None, datamodule: None = None, *, run_dir: Path) -> list[str]:
         """Let a run continue without the per-attempt approximators it no longer has.
 
@@ -270,22 +246,6 @@ class Workbench:
         path = write_report(**kwargs)
         print(f"report written to {path}")
         return path
-
-    def robustness(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
-        """Sweep one perturbation's magnitude for one or several policies on the same test-set starts.
-
-        The perturbation is the plant (another load mass, link scale, friction: a system by class_path
-        with init_args and the parameter swept), the control sample time, the delay, the measurement
-        noise or an input disturbance, on top of base conditions of the same kinds.  Writes
-        robustness.csv, per_trajectory.csv, summary.json (every setting and seed, the margins) and
-        robustness.png to out_dir and prints each policy's margin: the largest magnitude with reach
-        (with the hand-over; success without) at or above margin_level.
-        """
-        from torchtraj.evaluation.robustness import robustness
-
-        summary = robustness(**kwargs)
-        print(json.dumps({"margin": summary["margins"], "metric": summary["metric"]}, indent=1))
-        return summary
 
 
 def _typed_cause(exc: BaseException):
@@ -331,6 +291,9 @@ class TorchTrajCLI(LightningCLI):
     def __init__(self, args=None, run: bool = True, instantiate_only: bool = False):
         self.instantiate_only = instantiate_only
         self._building: str | None = None
+        from torchtraj.strict_yaml import check_config_args
+
+        check_config_args(sys.argv[1:] if args is None else args)  # UTF-8, no key twice: naming file and key
         kwargs = {"prog": "torchtraj", "description": DESCRIPTION,
                   "formatter_class": argparse.RawDescriptionHelpFormatter}
         for name in self.subcommands():
@@ -342,8 +305,7 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "export", "forget_history",
-                                                                   "robustness")}
+                                                                   "report", "forget_history")}
 
     def init_parser(self, **kwargs):
         import lightning.pytorch as pl

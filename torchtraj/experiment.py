@@ -20,8 +20,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-import yaml
-
 from approximators import Approximator, DataFilter
 from torchtraj.errors import ConfigError
 from torchtraj.learning.loop import LearningLoop, LoopResult
@@ -32,6 +30,7 @@ from torchtraj.parallel import ExecutorSpec
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Strategy
+from torchtraj.strict_yaml import read_yaml
 from torchtraj.systems import ControlSystem, as_system
 from torchtraj.validation import import_subclass
 
@@ -102,6 +101,8 @@ def fit(
         raise ConfigError("fit needs a system: set system.class_path (e.g. torchtraj.systems.ManutecR3)")
     if not strategies:
         raise ConfigError("fit needs at least one entry in strategies")
+    if run_dir is None or not str(run_dir).strip():
+        raise ConfigError(f"run_dir must name a directory, got {run_dir!r} (an empty path is the working directory)")
     system = as_system(system)
     loop = LearningLoop(system, approximator, list(strategies), run_dir, problem=resolve_problem(system, problem),
                         solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
@@ -150,33 +151,6 @@ def evaluate_run(policy, testset, out_dir, **settings) -> dict:
 
 
 # --- configs: the objects of a fit config, without the command line ------------------------
-def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = None,
-               budget: int | None = None) -> Path:
-    """Export the policy of the run directory ``policy`` (after ``attempt`` or ``budget``, default its
-    last) to the torch-only file ``out`` (:func:`torchtraj.export.export_policy`); returns the path.
-
-    An :class:`~torchtraj.errors.ExportError` for a run without a trained approximator, an
-    unbounded control box or an existing ``out`` without ``overwrite``."""
-    from torchtraj.errors import ExportError, StoreError
-    from torchtraj.export import export_policy
-    from torchtraj.learning.rundir import RunDirectory
-    from torchtraj.policy import load_policy
-
-    run = RunDirectory(policy)
-    if Path(out).exists() and not overwrite:
-        raise ExportError(f"{out} exists; pass --overwrite to replace it")
-    if not run.info.is_file():
-        raise ExportError(f"{run.root} is not a torchtraj run directory (no {run.info.name})")
-    if attempt is None and budget is None and not run.latest_approximator.is_file():
-        raise ExportError(f"{run.root} has no trained approximator ({run.latest_approximator.name} missing): "
-                          "the run stopped before its first fit; continue it with torchtraj fit")
-    try:
-        trained = load_policy(run.root, attempt, budget=budget)
-    except StoreError as exc:
-        raise ExportError(f"{run.root}: no trained approximator to export ({exc})") from exc
-    return export_policy(trained, out, overwrite, source=str(run.root))
-
-
 def fit_settings(
     system: ControlSystem | None = None,
     problem: dict | None = None,
@@ -275,7 +249,7 @@ def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = N
     """
     merged: dict = {}
     for config in configs:
-        data = config if isinstance(config, dict) else yaml.safe_load(Path(config).read_text())
+        data = config if isinstance(config, dict) else read_yaml(config, "fit config")
         if not isinstance(data, dict):
             raise ConfigError(f"{config}: a fit config is a mapping")
         data = _resolve_handover(data, None if isinstance(config, dict) else Path(config).parent)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import numbers
 from pathlib import Path
 
 import torch
@@ -65,21 +66,6 @@ class TrainedPolicy:
 
 
 def _resolve_system(recorded: ControlSystem, override) -> ControlSystem:
-    def export(self, out, overwrite: bool = False, **options):
-        """Write this policy as a torch-only export file (:func:`torchtraj.export.export_policy`:
-        the clipped mean, the hand-over gains, provenance and probes); returns the path."""
-        from torchtraj.export import export_policy
-
-        return export_policy(self, out, overwrite, **options)
-
-    def controller(self, handover: bool = True, **settings):
-        """A :class:`~torchtraj.exported.Controller` (``reset()``, ``step(x, dt) -> u``) of this
-        policy with the evaluation's LQR-PI hand-over (``settings`` as in :meth:`closed_loop`)."""
-        from torchtraj.controller import controller_from_policy
-
-        return controller_from_policy(self, handover, **settings)
-
-
     if override is None:
         return recorded
     system = as_system(override)
@@ -102,11 +88,17 @@ def _resolve_problem(recorded: PointToPointProblem, override) -> PointToPointPro
     return problem
 
 
+def _check_index(name: str, value, minimum: int) -> int:
+    """``value`` if it is an integer (not a bool, float or string) of at least ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ConfigError(f"{name} must be an integer of at least {minimum}, got {value!r}")
+    return int(value)
+
+
 def attempt_for_budget(run_dir: str | Path, budget: int) -> int:
     """The (0-based) attempt after which the run at ``run_dir`` held ``budget`` successful
     trajectories, read from its ``log.csv``; a :class:`ConfigError` if it never did."""
-    if int(budget) < 1:
-        raise ConfigError(f"budget must be at least 1, got {budget}")
+    budget = _check_index("budget", budget, 1)
     run = RunDirectory(run_dir)
     if not run.log.is_file():
         raise StoreError(f"{run.log}: no log; is {run.root} a torchtraj run directory?")
@@ -128,6 +120,10 @@ def load_policy(run_dir: str | Path, attempt: int | None = None, *, budget: int 
     class (other constructor arguments are allowed, e.g. another load); ``problem`` (a problem or a dict
     of overrides of the run's) must keep its dimensions; ``handover`` overrides hand-over settings.
     """
+    if attempt is not None:
+        attempt = _check_index("attempt", attempt, 0)
+    if budget is not None:
+        budget = _check_index("budget", budget, 1)
     run = RunDirectory(run_dir)
     info = run.read_info()
     trusted = () if system is None else (type(as_system(system)),)  # a system passed in is trusted

@@ -24,6 +24,8 @@ from torchtraj.box import Box
 from torchtraj.errors import ConfigError, ShapeError
 
 _ARRAY_FIELDS = ("x_start", "x_goal", "u_goal", "Q", "R", "Q_f", "x_ref", "u_ref")
+#: eigenvalues of a weight above ``-PSD_RTOL * max(1, max |entry|)`` count as non-negative (round-off)
+PSD_RTOL = 1e-12
 
 
 def _vector(value, n: int, name: str) -> np.ndarray:
@@ -44,7 +46,21 @@ def weight_matrix(value, n: int, name: str) -> np.ndarray:
         raise ShapeError(f"{name}: expected a scalar, ({n},) or ({n}, {n}), got {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ConfigError(f"{name}: weights must be finite")
+    lowest = float(np.linalg.eigvalsh(0.5 * (array + array.T)).min()) if n else 0.0
+    if lowest < -PSD_RTOL * max(1.0, float(np.abs(array).max())):
+        raise ConfigError(f"{name}: weights must be positive semi-definite (non-negative on the diagonal; a "
+                          f"matrix's symmetric part without negative eigenvalues), got smallest eigenvalue {lowest:g}")
     return array
+
+
+def _positive_finite(value, name: str) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a positive finite number, got {value!r}") from None
+    if isinstance(value, bool) or not (np.isfinite(number) and number > 0):
+        raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
+    return number
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,12 +98,21 @@ class PointToPointProblem:
         x_ref = np.nan_to_num(self.x_goal) if self.x_ref is None else self.x_ref
         set_("x_ref", _vector(x_ref, n_x, "x_ref"))
         set_("u_ref", np.zeros(n_u) if self.u_ref is None else _vector(self.u_ref, n_u, "u_ref"))
-        lo, hi = (float(v) for v in self.final_time_bounds)
-        if not 0 < lo <= hi:
-            raise ValueError(f"final_time_bounds must satisfy 0 < lo <= hi, got {(lo, hi)}")
+        bounds = np.ravel(np.asarray(self.final_time_bounds, dtype=object))
+        if bounds.shape != (2,):
+            raise ConfigError(f"final_time_bounds must be two numbers [lower, upper], got {self.final_time_bounds!r}")
+        lo = _positive_finite(bounds[0], "final_time_bounds[0] (lower)")
+        hi = _positive_finite(bounds[1], "final_time_bounds[1] (upper)")
+        if not lo <= hi:
+            raise ConfigError(f"final_time_bounds must be ordered (0 < lower <= upper), got {[lo, hi]}")
         set_("final_time_bounds", (lo, hi))
         if self.final_time is not None:
-            set_("final_time", float(self.final_time))
+            set_("final_time", _positive_finite(self.final_time, "final_time"))
+        time_weight = self.time_weight
+        if isinstance(time_weight, bool) or not isinstance(time_weight, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(time_weight) and time_weight >= 0):
+            raise ConfigError(f"time_weight must be a finite number >= 0 (a negative weight rewards long "
+                              f"motions), got {time_weight!r}")
 
     # --- sizes and derived data -------------------------------------------------
     @property
@@ -171,8 +196,7 @@ class PointToPointProblem:
 
     @classmethod
     def from_yaml(cls, path: str | Path, base: PointToPointProblem | None = None) -> PointToPointProblem:
-        import yaml
+        from torchtraj.strict_yaml import read_yaml
 
-        with open(path) as fh:
-            data = yaml.safe_load(fh) or {}
+        data = read_yaml(path, "problem file") or {}
         return cls.from_dict(data, base=base)

@@ -19,6 +19,7 @@ is held at its final value), Lagrange-cost ratio up to ``t'_sim`` (Fig. 3), succ
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 import pandas as pd
@@ -37,6 +38,33 @@ __all__ = ["FAILURE_EVENTS", "ReferenceCase", "evaluate_cases", "load_testset", 
 
 #: events that make a run a failure whatever its closest distance
 FAILURE_EVENTS = ("left_box", "left_pi_region", "step_size_underflow", "non_finite", "max_steps")
+#: the largest fixed (RK4) step, in seconds; a step must also stay below each simulation's horizon
+MAX_STEP_SIZE = 1.0
+#: relative integrator tolerances must lie below this
+MAX_RTOL = 0.1
+
+
+def _positive(name: str, value, upper: float | None = None, closed: bool = True) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0 \
+            or (upper is not None and (value > upper if closed else value >= upper)):
+        where = "a positive finite number" if upper is None else \
+            f"a number in (0, {upper:g}{']' if closed else ')'}"
+        raise ConfigError(f"{name} must be {where}, got {value!r}")
+
+
+def check_settings(*, limit=None, c_succ=M.C_SUCC, reach_tol=M.REACH_TOL, horizon_factor=3.0,
+                   handover_horizon=10.0, method="dopri5", rtol=1e-8, atol=1e-9, step_size=1e-3) -> None:
+    """Refuse evaluation settings that give meaningless tables, each a :class:`ConfigError` naming it:
+    ``limit`` an integer >= 1 (or None), the thresholds ``c_succ`` and ``reach_tol``, the horizons, ``atol``
+    and ``step_size`` positive and finite (an RK4 step at most :data:`MAX_STEP_SIZE`), ``rtol`` in (0, 0.1)."""
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, numbers.Integral) or limit < 1):
+        raise ConfigError(f"limit must be an integer of at least 1 (the number of test starts evaluated) or "
+                          f"None (all), got {limit!r}")
+    for name, value in (("c_succ", c_succ), ("reach_tol", reach_tol), ("horizon_factor", horizon_factor),
+                        ("handover_horizon", handover_horizon), ("atol", atol)):
+        _positive(name, value)
+    _positive("rtol", rtol, MAX_RTOL, closed=False)
+    _positive("step_size", step_size, MAX_STEP_SIZE if method == "rk4" else None)
 
 
 def _reference_lagrange(traj: Trajectory, problem) -> float:
@@ -92,6 +120,8 @@ def evaluate_cases(
     The first ``keep_failures`` failed rollouts are appended to the list ``failures`` (for the
     failure figure).  The state box is widened by ``box_widening`` (the simulator's default).
     """
+    check_settings(c_succ=c_succ, reach_tol=reach_tol, horizon_factor=horizon_factor,
+                   handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size)
     failures = [] if failures is None else failures
     problem = problem if problem is not None else system.point_to_point()
     x_goal = np.asarray(problem.x_goal, dtype=np.float64)
@@ -105,6 +135,9 @@ def evaluate_cases(
         chunk = cases[start:start + batch_size]
         t_ref_f = np.array([c.trajectory.final_time for c in chunk])
         horizon = np.full(len(chunk), float(handover_horizon)) if handover else horizon_factor * t_ref_f
+        if method == "rk4" and step_size > float(horizon.min()):
+            raise ConfigError(f"step_size {step_size:g} s must not exceed the simulation horizon "
+                              f"({float(horizon.min()):g} s for {chunk[int(horizon.argmin())].key})")
         fine = np.linspace(0.0, 1.0, n_grid)[None] * horizon[:, None]
         common = np.linspace(0.0, 1.0, nmse_points)[None] * t_ref_f[:, None]
         both = np.concatenate([fine, common], 1)

@@ -11,7 +11,8 @@ import pandas as pd
 
 from torchtraj.errors import ConfigError
 from torchtraj.evaluation import metrics as M
-from torchtraj.evaluation.evaluate import evaluate_cases
+from torchtraj.evaluation.evaluate import check_settings, evaluate_cases
+from torchtraj.evaluation.match import check_testset_matches
 from torchtraj.evaluation.resolve import resolve
 from torchtraj.evaluation.testset import load_testset
 from torchtraj.io import atomic_write_text
@@ -85,6 +86,9 @@ def evaluate(
     """
     from torchtraj.evaluation import plots
 
+    check_settings(limit=limit, c_succ=c_succ, reach_tol=reach_tol, horizon_factor=horizon_factor,
+                   handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size)
+    overridden = system is not None or bool(system_config)  # another system on purpose: its arguments may differ
     if system_config and system is None:
         raise ConfigError("system_config given without system")
     if system_config:
@@ -98,6 +102,8 @@ def evaluate(
                        c_in=c_in, c_out=c_out, exit_distance=exit_distance, on_exit=on_exit)
     model, problem, closed_loop = resolved.system, resolved.problem, resolved.closed_loop
     cases = load_testset(testset)
+    check_testset_matches(testset, cases, model, problem, policy=f"policy {resolved.source}",
+                          compare_args=not overridden)
     if limit is not None:
         cases = cases[: int(limit)]
     out = Path(out_dir)

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from torchtraj.box import Box
+from torchtraj.errors import ConfigError
 from torchtraj.simulation import ConstantControl, LearnedPolicy, simulate
 from torchtraj.strategies.base import Flow, Rollout
 from torchtraj.systems import ControlSystem
+
+#: relative integrator tolerances must lie below this (above it the step control does nothing)
+MAX_RTOL = 0.1
 
 
 @dataclass
@@ -23,6 +29,21 @@ class StrategySimulation:
     rollout_atol: float = 1e-8
     flow_rtol: float = 1e-12
     flow_atol: float = 1e-13
+
+    def __post_init__(self):
+        self.check()
+
+    def check(self) -> None:
+        """Refuse tolerances that are not numbers, not finite, not positive, or (``rtol``) not below
+        :data:`MAX_RTOL`, with a :class:`ConfigError` naming ``simulation.<setting>``."""
+        for name in ("rollout_rtol", "rollout_atol", "flow_rtol", "flow_atol"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) \
+                    or value <= 0:
+                raise ConfigError(f"simulation.{name} must be a positive finite number, got {value!r}")
+            if name.endswith("rtol") and not value < MAX_RTOL:
+                raise ConfigError(f"simulation.{name} must lie in (0, {MAX_RTOL:g}) (a relative tolerance), "
+                                  f"got {value!r}")
 
 
 def make_flow(system: ControlSystem, settings: StrategySimulation) -> Flow:

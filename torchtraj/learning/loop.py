@@ -125,7 +125,7 @@ class LearningLoop:
                  threads: int | None = 1, point_spacing: str = "uniform",
                  validation: ValidationSettings | dict | None = None):
         _check_count("budget", budget, 1)
-        _check_count("points_per_trajectory", points_per_trajectory, 2)
+        _check_count("points_per_trajectory", points_per_trajectory, 2, MAX_POINTS_PER_TRAJECTORY)
         if max_failures is not None:
             _check_count("max_failures", max_failures, 0)
         self.system = system
@@ -150,6 +150,8 @@ class LearningLoop:
         self.handover = None if handover is None else Handover.from_dict(handover)
         _check_problem(self.system, self.problem)
         _check_simulation(self.simulation)
+        if self.handover is not None:  # against the system now, not first in a later evaluation
+            self.handover.check(self.system, self.problem.x_goal, self.problem.u_goal)
         self.fingerprint = self._fingerprint(fingerprint)
         self.run_files: dict[str, bytes] = {}  # further files (e.g. config.yaml) written at the same point
 
@@ -382,9 +384,15 @@ class LearningLoop:
         self.dir.write_log(state["records"])
 
 
-def _check_count(name: str, value, minimum: int) -> None:
+#: the most data points a trajectory may give (a run's training set holds budget times as many)
+MAX_POINTS_PER_TRAJECTORY = 10_000
+
+
+def _check_count(name: str, value, minimum: int, maximum: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ConfigError(f"{name} must be an integer of at least {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"{name} must be an integer in [{minimum}, {maximum}], got {value!r}")
 
 
 def _check_problem(system: ControlSystem, problem: PointToPointProblem) -> None:
@@ -409,7 +417,4 @@ def _check_problem(system: ControlSystem, problem: PointToPointProblem) -> None:
 
 
 def _check_simulation(sim: StrategySimulation) -> None:
-    for name in ("rollout_rtol", "rollout_atol", "flow_rtol", "flow_atol"):
-        value = getattr(sim, name)
-        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-            raise ConfigError(f"simulation.{name} must be a positive finite number, got {value!r}")
+    sim.check()  # again: the settings may have been changed since they were built

@@ -4,9 +4,12 @@ in :mod:`torchtraj.learning.context`)."""
 
 from __future__ import annotations
 
+import numbers
+
 from torchtraj.errors import ConfigError
 from torchtraj.learning.context import StrategySimulation
 from torchtraj.ocp import DirectCollocation
+from torchtraj.ocp.collocation import MAX_INTERVALS
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems import ControlSystem
 
@@ -21,8 +24,9 @@ class Transcription:
     method: str = ""
 
     def __init__(self, intervals: int = 50, ipopt_options: dict | None = None):
-        if intervals < 1:
-            raise ConfigError(f"intervals must be at least 1, got {intervals}")
+        if isinstance(intervals, bool) or not isinstance(intervals, numbers.Integral) \
+                or not 1 <= intervals <= MAX_INTERVALS:
+            raise ConfigError(f"intervals must be an integer in [1, {MAX_INTERVALS}], got {intervals!r}")
         self.intervals = int(intervals)
         self.ipopt_options = dict(ipopt_options or {})
         self.degree = 3

@@ -34,6 +34,9 @@ WARM_IPOPT = {
     "warm_start_mult_bound_push": 1e-9,
 }
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: the most collocation intervals a transcription may have (the NLP grows linearly with them; the
+#: paper uses 50, far beyond 10 000 building it alone takes minutes and gigabytes)
+MAX_INTERVALS = 10_000
 
 
 @dataclass

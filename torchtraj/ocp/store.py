@@ -245,6 +245,11 @@ class TrajectoryStore:
     def __contains__(self, key: str) -> bool:
         return key in self._manifest["entries"]
 
+    def status(self, key: str) -> tuple[bool, str]:
+        """``(success, solver status)`` of entry ``key``, from the manifest (no file is read)."""
+        entry = self._manifest["entries"][key]
+        return bool(entry.get("success")), str(entry.get("status", ""))
+
     def __len__(self) -> int:
         return len(self.keys())
 

@@ -14,15 +14,16 @@ directory is locked (one writer) and a kill at any point loses nothing that was 
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 from torchtraj.box import Box
 from torchtraj.dirlock import DirectoryLock
-from torchtraj.errors import ConfigError
+from torchtraj.errors import ConfigError, NoSuccessError
 from torchtraj.io import remove_stray_tmp
-from torchtraj.ocp.collocation import SolverSpec
+from torchtraj.ocp.collocation import MAX_INTERVALS, SolverSpec
 from torchtraj.ocp.parallel import solve_many
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.parallel import ExecutorSpec
@@ -92,6 +93,8 @@ def generate_testset(
                                   ("intervals", intervals, 1), ("degree", degree, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
             raise ConfigError(f"{label} must be an integer of at least {minimum}, got {value!r}")
+    if intervals > MAX_INTERVALS:
+        raise ConfigError(f"intervals must be an integer in [1, {MAX_INTERVALS}], got {intervals!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers must be a positive integer or None, got {workers!r}")
     model = as_system(system, **dict(system_config or {}))
@@ -110,6 +113,12 @@ def generate_testset(
         remove_stray_tmp(out)
         store = TrajectoryStore(out, provenance=provenance)
         _solve_missing(store, spec, name, starts, dist, groups, executor, workers, progress)
+    statuses = [store.status(key) for key in store.keys()]
+    if not any(ok for ok, _ in statuses):
+        common = Counter(status for _, status in statuses).most_common(1)
+        raise NoSuccessError(f"{out}: none of the {len(statuses)} solves of test set {name!r} succeeded (most "
+                             f"often: {common[0][0] if common else 'no solve'}); the failed solves are stored, so "
+                             "check the problem and solver settings")
     return store
 
 

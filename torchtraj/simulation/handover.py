@@ -13,6 +13,8 @@ half-widths of the state box, ``c_out`` as four times ``c_in``.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from torchtraj.errors import ConfigError
+from torchtraj.problem import weight_matrix
 from torchtraj.simulation.lqr import _half_widths, design_lqr_pi, position_indices
 from torchtraj.simulation.policies import Policy, SwitchedPolicy
 
@@ -56,6 +59,49 @@ class Handover:
             raise ConfigError(f"exit_distance must be 'state' or 'joints', got {self.exit_distance!r}")
         if self.on_exit not in ("fail", "switch_back"):
             raise ConfigError(f"on_exit must be 'fail' or 'switch_back', got {self.on_exit!r}")
+        for name in ("c_in", "c_out"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                                      or not math.isfinite(value) or value <= 0):
+                raise ConfigError(f"handover.{name} must be a positive finite number (a radius), got {value!r}")
+        if self.c_in is not None and self.c_out is not None and not self.c_in < self.c_out:
+            raise ConfigError(f"handover.c_in must be below handover.c_out (0 < c_in < c_out), got "
+                              f"c_in={self.c_in}, c_out={self.c_out}")
+        if self.joint_indices is not None:
+            joints = list(np.ravel(np.asarray(self.joint_indices, dtype=object)))
+            if not joints or any(isinstance(i, bool) or not isinstance(i, numbers.Integral) or i < 0 for i in joints) \
+                    or len(set(joints)) != len(joints):
+                raise ConfigError(f"handover.joint_indices must be distinct non-negative integers (state indices), "
+                                  f"got {self.joint_indices!r}")
+        for name in ("Q_x", "Q_u", "Q_i"):
+            value = getattr(self, name)
+            if value is not None:
+                array = np.asarray(value, dtype=np.float64) if _numeric(value) else None
+                if array is None or array.ndim > 2 or (array.ndim == 2 and array.shape[0] != array.shape[1]):
+                    raise ConfigError(f"handover.{name} must be a weight (a number, a diagonal or a square matrix), "
+                                      f"got {value!r}")
+                weight_matrix(array, 1 if array.ndim == 0 else array.shape[0], f"handover.{name}")
+
+    def check(self, system, x_goal=None, u_goal=None) -> None:
+        """Check these settings against ``system`` (and the goal the controller is designed at): the
+        integrated positions inside the state, the radii, the LQR design itself; raises
+        :class:`ConfigError` / :class:`~torchtraj.errors.ShapeError` naming the setting."""
+        if self.joint_indices is not None:
+            outside = [int(i) for i in self.joint_indices if int(i) >= system.n_x]
+            if outside:
+                raise ConfigError(f"handover.joint_indices {list(self.joint_indices)} must be indices into the "
+                                  f"{system.n_x} states of {type(system).__name__}; {outside} lie outside")
+        try:
+            self.radii(system)
+        except ConfigError as exc:
+            raise ConfigError(f"handover.c_in, handover.c_out: {exc}") from exc
+        goal = system.point_to_point().x_goal if x_goal is None else np.asarray(x_goal, dtype=np.float64)
+        if np.all(np.isfinite(goal)):  # a goal with free components has no hand-over to design
+            try:
+                design_lqr_pi(system, goal, u_goal, Q_x=self.Q_x, Q_u=self.Q_u, Q_i=self.Q_i,
+                              joint_indices=self.joint_indices)
+            except ConfigError as exc:
+                raise ConfigError(f"handover: the LQR-PI design for {type(system).__name__} fails: {exc}") from exc
 
     @classmethod
     def from_dict(cls, data: dict | Handover | str | None) -> Handover:
@@ -101,7 +147,7 @@ class Handover:
 
 def read_settings_file(path) -> dict:
     """The mapping of hand-over settings in the YAML file at ``path`` (only the keys it names)."""
-    import yaml
+    from torchtraj.strict_yaml import read_yaml
 
     path = Path(path)
     if not path.is_file() and not path.is_absolute():  # a shipped file (configs/handover/...) from anywhere
@@ -110,10 +156,18 @@ def read_settings_file(path) -> dict:
         path = resolve_reference(path) or path
     if not path.is_file():
         raise ConfigError(f"hand-over settings file {path} does not exist")
-    data = yaml.safe_load(path.read_text()) or {}
+    data = read_yaml(path, "hand-over settings file") or {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: hand-over settings must be a mapping, got {type(data).__name__}")
     return data
+
+
+def _numeric(value) -> bool:
+    try:
+        np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _plain(value):

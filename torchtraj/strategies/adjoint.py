@@ -29,6 +29,7 @@ class AdjointStrategy(PoolStrategy):
     name: str = "adjoint"
 
     def __post_init__(self):
+        super().__post_init__()
         if self.signal not in SIGNALS:
             raise ConfigError(f"AdjointStrategy.signal must be one of {SIGNALS}, got {self.signal!r}")
 

@@ -8,6 +8,9 @@ choose the candidate with the largest predictive variance of the approximator
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -16,6 +19,7 @@ import numpy as np
 import torch
 
 from torchtraj.box import Box
+from torchtraj.errors import ConfigError
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.strategies.feasibility import make_feasible
 
@@ -79,10 +83,51 @@ def pick_max_variance(candidates: list[Candidate], approximator) -> int:
     return int(np.flatnonzero(variance >= best - TIE_RTOL * abs(best))[0])
 
 
+#: the range of the numeric settings strategies share by name: ``name -> (test, what is expected)``;
+#: every other float setting of a dataclass strategy must be finite (:func:`check_settings`)
+SETTING_RULES: dict[str, tuple[Callable[[float], bool], str]] = {
+    **{name: (lambda v: v > 0, "a positive finite number")
+       for name in ("mu", "radius", "half_width", "delta_t", "eps", "horizon")},
+    "nu_max": (lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+    **{name: (lambda v: v >= 0, "a finite number >= 0") for name in ("peak_prominence", "r_min", "lead")},
+    "margin": (lambda v: 0 <= v < 1, "a number in [0, 1)"),
+}
+#: the integer settings strategies share by name and their smallest allowed value
+COUNT_RULES: dict[str, int] = {"grid_points": 2, "samples": 1, "probes": 1, "count": 0, "start_index": 0}
+
+
+def check_settings(strategy) -> None:
+    """Refuse a dataclass strategy's settings outside :data:`SETTING_RULES` / :data:`COUNT_RULES`, or a
+    non-finite float setting, with a :class:`ConfigError` naming ``Class.setting``."""
+    if not dataclasses.is_dataclass(strategy):
+        return
+    for f in dataclasses.fields(strategy):
+        if not f.init:
+            continue
+        value, label = getattr(strategy, f.name), f"{type(strategy).__name__}.{f.name}"
+        if f.name in COUNT_RULES:
+            low = COUNT_RULES[f.name]
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+                raise ConfigError(f"{label} must be an integer of at least {low}, got {value!r}")
+        elif f.name in SETTING_RULES:
+            test, expected = SETTING_RULES[f.name]
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) \
+                    or not test(value):
+                raise ConfigError(f"{label} must be {expected}, got {value!r}")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{label} must be finite, got {value!r}")
+
+
 class Strategy(ABC):
-    """One start-state selection strategy."""
+    """One start-state selection strategy.
+
+    A dataclass strategy's settings are checked when it is built (:func:`check_settings`); a
+    subclass with its own ``__post_init__`` calls ``super().__post_init__()``."""
 
     name: str = "strategy"
+
+    def __post_init__(self):
+        check_settings(self)
 
     def observe(self, trajectory: Trajectory, ctx: StrategyContext) -> int:
         """Grow the pool from a new successful trajectory; returns the number of candidates added."""

@@ -44,6 +44,7 @@ class DAggerStrategy(CountingStrategy):
     name: str = "dagger"
 
     def __post_init__(self):
+        super().__post_init__()
         if self.probes < 1 or self.grid_points < 2:
             raise ConfigError(f"{self.name}: need probes >= 1 and grid_points >= 2")
         if not (0 <= self.r_min <= self.radius and self.horizon > 0 and self.lead >= 0 and 0 <= self.margin < 1):
