@@ -14,6 +14,7 @@ import pytest
 import scipy.linalg
 import torch
 
+from tests.figures import drawn_figures  # noqa: F401 (fixture)
 from torchtraj.box import Box
 from torchtraj.errors import ConfigError, NonFiniteError, ShapeError
 from torchtraj.problem import PointToPointProblem
@@ -272,3 +273,119 @@ def test_plant_perturbations_of_the_manutec_r3():
         Friction(nominal, viscous=[1.0, 2.0])
     with pytest.raises(ConfigError, match="one velocity per control"):
         Friction(Integrator())
+
+
+# ---------------------------------------------------------------------------------------------- sweeps
+def test_nominal_conditions_are_todays_evaluation_bit_for_bit():
+    import pandas as pd
+
+    from tests.test_glue_evaluation_run import CASES, reference
+    from torchtraj.evaluation import ReferenceCase, evaluate_cases
+    from torchtraj.evaluation.robustness import evaluate_conditions
+
+    system = DoubleIntegrator()
+    cases = [ReferenceCase(k, reference(x0), g, d) for k, x0, g, d in CASES]
+    policy = linear(box=system.control_box)
+    today, _ = evaluate_cases(policy, cases, system, progress=False)
+    pd.testing.assert_frame_equal(evaluate_conditions(policy, cases, system, system.point_to_point()), today)
+    # the plant equal to the model (a friction-free Friction wrapper): the same numbers
+    same = evaluate_conditions(policy, cases, system, system.point_to_point(), plant=Friction(system))
+    pd.testing.assert_frame_equal(same, today)
+    with pytest.raises(ConfigError, match="sample_time"):
+        evaluate_conditions(policy, cases, system, system.point_to_point(), noise_std=1e-3)
+    with pytest.raises(ShapeError, match="dimensions"):
+        evaluate_conditions(policy, cases, system, system.point_to_point(), plant=ManutecR3())
+    # at a fine rate, the sampled evaluation decides as the continuous one
+    fine = evaluate_conditions(policy, cases, system, system.point_to_point(), sample_time=4e-3, max_step=4e-3)
+    assert list(fine["event"]) == list(today["event"]) and list(fine["success"]) == list(today["success"])
+    assert np.allclose(fine["final_distance"], today["final_distance"], rtol=0.05)
+    assert list(fine["left_component"]) == list(today["left_component"])
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    """Two tiny double-integrator GP runs (the same run, copied under another name) and a 6-start test set."""
+    import shutil
+
+    from approximators import ExactGP
+    from torchtraj import experiment
+    from torchtraj.learning import HermiteSimpson, LearningLoop
+    from torchtraj.strategies import HaltonStrategy
+
+    root = tmp_path_factory.mktemp("robustness")
+    solver = HermiteSimpson(intervals=8)
+    experiment.make_testset(DoubleIntegrator(), root / "testset", n_per_group=1, executor="serial", progress=False,
+                            solver=solver)
+    LearningLoop(DoubleIntegrator(), ExactGP(max_iter=5, warm_max_iter=3), HaltonStrategy(mu=0.3), root / "gp_a",
+                 solver=solver, budget=2, points_per_trajectory=8, progress=False, logger=None).run()
+    shutil.copytree(root / "gp_a", root / "gp_b")
+    return [root / "gp_a", root / "gp_b"], root / "testset"
+
+
+def test_robustness_subcommand_runs_the_tiny_config(tiny_runs, tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    import pandas as pd
+
+    from torchtraj.cli import main
+    from torchtraj.evaluation.robustness import margin
+
+    runs, testset = tiny_runs
+    config = Path(__file__).resolve().parents[1] / "configs" / "robustness" / "double_integrator_tiny.yaml"
+    out = tmp_path / "sweep"
+    main(["robustness", "--config", str(config), "--policies", json.dumps([str(r) for r in runs]),
+          "--testset", str(testset), "--out_dir", str(out), "--limit", "3"])
+    assert "margin" in capsys.readouterr().out
+    table = pd.read_csv(out / "robustness.csv")
+    assert list(table["policy"]) == ["gp_a"] * 3 + ["gp_b"] * 3
+    assert list(table["magnitude"]) == [0.0, 0.01, 0.1] * 2 and list(table["nominal"]) == [True, False, False] * 2
+    assert (table["n"] == 3).all()
+    # the copy is the same policy on the same starts with the same noise: the same rows
+    a, b = table[table["policy"] == "gp_a"].reset_index(drop=True), table[table["policy"] == "gp_b"]
+    assert np.allclose(a["reached_rate"], b["reached_rate"].to_numpy())
+    per = pd.read_csv(out / "per_trajectory.csv")
+    assert len(per) == 18 and set(per["magnitude"]) == {0.0, 0.01, 0.1}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["perturbation"] == "noise" and summary["metric"] == "reached_rate"
+    for label in ("gp_a", "gp_b"):
+        part = table[table["policy"] == label]
+        assert summary["margins"][label] == margin(part["magnitude"], part["reached_rate"], 0.0, 0.95)
+    settings = summary["settings"]
+    assert settings["sample_time"] == 0.05 and settings["noise_seed"] == 0 and settings["n_cases"] == 3
+    assert settings["policies"] == {"gp_a": str(runs[0]), "gp_b": str(runs[1])}
+    assert settings["models"]["gp_a"]["class_path"] == "torchtraj.systems.DoubleIntegrator"
+    assert (out / "robustness.png").is_file() and (out / "robustness.pdf").is_file()
+
+
+def test_plant_sweep_is_continuous_and_its_nominal_point_is_the_evaluation(tiny_runs, tmp_path, drawn_figures):  # noqa: F811
+    import json
+
+    import pandas as pd
+
+    from torchtraj.evaluation import evaluate_cases, load_testset, resolve_policy
+    from torchtraj.evaluation.robustness import robustness
+
+    runs, testset = tiny_runs
+    plant = {"class_path": "torchtraj.systems.perturbed.Friction", "init_args": {"system": "double_integrator"}}
+    summary = robustness({"gp": str(runs[0])}, testset, "plant", [0.5, 2.0], tmp_path / "p", parameter="viscous",
+                         plant=plant, handover=False, limit=2, rtol=1e-5, atol=1e-6)
+    assert summary["nominal"] == 0.0 and summary["settings"]["magnitudes"] == [0.0, 0.5, 2.0]
+    per = pd.read_csv(tmp_path / "p" / "per_trajectory.csv")
+    today, _ = evaluate_cases(resolve_policy(str(runs[0])), load_testset(testset)[:2], DoubleIntegrator(),
+                              rtol=1e-5, atol=1e-6, progress=False)
+    nominal = per[per["magnitude"] == 0.0].reset_index(drop=True)
+    assert np.array_equal(nominal["final_distance"].to_numpy(), today["final_distance"].to_numpy())
+    assert not np.array_equal(per[per["magnitude"] == 2.0]["final_distance"].to_numpy(),
+                              today["final_distance"].to_numpy())
+    figure = drawn_figures["robustness.png"]
+    assert [line.get_gid() for line in figure.axes[0].get_lines()].count("nominal") == 1
+    assert json.loads((tmp_path / "p" / "summary.json").read_text())["settings"]["plant"]["init_args"]["system"] \
+        == {"class_path": "torchtraj.systems.DoubleIntegrator", "init_args": {"u_max": 1.0, "x_max": [5.0, 3.0]}}
+    with pytest.raises(ConfigError, match="parameter"):
+        robustness([str(runs[0])], testset, "plant", [1.0], tmp_path / "q")
+    with pytest.raises(ConfigError, match="sample_time"):
+        robustness([str(runs[0])], testset, "delay", [1, 2], tmp_path / "q")
+    with pytest.raises(ConfigError, match="whole number"):
+        robustness([str(runs[0])], testset, "delay", [0.5], tmp_path / "q", sample_time=0.1)
+    assert not (tmp_path / "q").exists()

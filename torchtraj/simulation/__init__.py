@@ -11,10 +11,11 @@ from torchtraj.simulation.policies import (
     Policy,
     SwitchedPolicy,
 )
+from torchtraj.simulation.sampled import Disturbance, SampledResult, simulate_sampled
 from torchtraj.simulation.simulator import EVENTS, SimulationResult, simulate
 
 __all__ = [
     "EVENTS", "CallablePolicy", "ConstantControl", "Handover", "LQRDesign", "default_weights",
     "LQRPIController", "LearnedPolicy", "LinearFeedback", "Policy", "SimulationResult", "SwitchedPolicy",
-    "design_lqr_pi", "simulate",
+    "design_lqr_pi", "simulate", "Disturbance", "SampledResult", "simulate_sampled",
 ]
