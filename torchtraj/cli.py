@@ -247,6 +247,22 @@ class Workbench:
         print(f"report written to {path}")
         return path
 
+    def robustness(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
+        """Sweep one perturbation's magnitude for one or several policies on the same test-set starts.
+
+        The perturbation is the plant (another load mass, link scale, friction: a system by class_path
+        with init_args and the parameter swept), the control sample time, the delay, the measurement
+        noise or an input disturbance, on top of base conditions of the same kinds.  Writes
+        robustness.csv, per_trajectory.csv, summary.json (every setting and seed, the margins) and
+        robustness.png to out_dir and prints each policy's margin: the largest magnitude with reach
+        (with the hand-over; success without) at or above margin_level.
+        """
+        from torchtraj.evaluation.robustness import robustness
+
+        summary = robustness(**kwargs)
+        print(json.dumps({"margin": summary["margins"], "metric": summary["metric"]}, indent=1))
+        return summary
+
 
 def _typed_cause(exc: BaseException):
     """The first torchtraj error in the chain of ``exc`` (causes and contexts), or None."""
@@ -305,7 +321,7 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "forget_history")}
+                                                                   "report", "forget_history", "robustness")}
 
     def init_parser(self, **kwargs):
         import lightning.pytorch as pl
