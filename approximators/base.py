@@ -130,6 +130,10 @@ class Approximator(ABC):
         """Standardised ``xn (n, n_x)`` -> standardised mean ``(n, n_u)``; override for a fast path."""
         return self._posterior(xn)[0]
 
+    def _mean_module(self) -> torch.nn.Module:
+        """Hook of :meth:`mean_module` (called on a fitted model); backends that can export override it."""
+        raise NotImplementedError(f"{type(self).__name__} has no plain-torch form of its mean (mean_module)")
+
     @abstractmethod
     def _model_state(self) -> dict[str, Any]:
         """Everything beyond data/normalisation needed to restore the fitted model (CPU tensors)."""
@@ -314,6 +318,18 @@ class Approximator(ABC):
         xn, dtype, _ = self._prepare_input(x)
         with torch.set_grad_enabled(grad):
             return self._u_norm.inverse(self._predict_mean(xn)).to(dtype)
+
+    def mean_module(self) -> torch.nn.Module:
+        """The predictive mean as a plain ``torch.nn.Module`` in standardised units: ``xn (B, n_x)`` ->
+        ``(B, n_u)``, the same operations as :meth:`predict_mean` without its validation and scaling
+        (``xn = input_standardizer.transform(x)``, ``u = output_standardizer.inverse(module(xn))``).
+
+        It holds copies of the fitted quantities (later fits do not change it) and needs torch only,
+        so it traces with ``torch.export`` (:func:`torchtraj.export.export_policy`).  A
+        :class:`NotFittedError` before a fit; ``NotImplementedError`` for a backend without one."""
+        if not self._fitted:
+            raise NotFittedError(f"{type(self).__name__} is not fitted; call fit(x, u) first")
+        return self._mean_module()
 
     def to(self, device=None, dtype: torch.dtype | str | None = None) -> Approximator:
         """Move the approximator (data, normalisers, model) to ``device`` and/or compute in ``dtype``

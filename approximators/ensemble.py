@@ -59,6 +59,12 @@ class DeepEnsemble(NeuralApproximator):
     def _predict_mean(self, xn: torch.Tensor) -> torch.Tensor:
         return self._net(xn).mean(dim=0)
 
+    def _mean_module(self) -> torch.nn.Module:
+        """The members' mean over a copy of the batched network."""
+        from approximators.means import MemberMean, frozen_copy
+
+        return MemberMean(frozen_copy(self._net))
+
     def _posterior(self, xn: torch.Tensor) -> SamplePosterior:
         """The members' outputs ``(E, n, n_u)`` as function draws; ``rsample`` picks members."""
         return SamplePosterior(self._net(xn))

@@ -610,3 +610,13 @@ class ExactGP(Approximator):
             )
             self._hyper = {k: v.to(device) for k, v in self._hyper.items()}
             self._factorize()
+    def _mean_module(self) -> torch.nn.Module:
+        """The fast path's mean as a plain torch module (a copy of the prediction cache; no chunking)."""
+        import functools
+
+        from approximators.means import KernelMean
+
+        c = self._cache
+        return KernelMean(functools.partial(_correlation, self.kernel), c["lengthscale"], c["z_aug_t"],
+                          c["mean3"], c["alpha_scaled"])
+

@@ -98,6 +98,15 @@ class MCDropoutMLP(NeuralApproximator):
             return self._net(xn)[0]
         return torch.cat([self._passes(c).mean(dim=0) for c in xn.split(CHUNK)])
 
+    def _mean_module(self) -> torch.nn.Module:
+        """What :meth:`predict_mean` computes: the fixed-mask MC mean (the dropout-free network with
+        ``fast_mean``), over copies of the network and the masks."""
+        from approximators.means import MaskedPassesMean, MemberMean, frozen_copy
+
+        if self.fast_mean:
+            return MemberMean(frozen_copy(self._net), first_only=True)
+        return MaskedPassesMean(frozen_copy(self._net), self._masks)
+
     def _posterior(self, xn: torch.Tensor) -> SamplePosterior:
         """The fixed-mask passes as function draws; ``rsample`` draws fresh masks."""
         # chunks bound the (T, chunk, width) activations

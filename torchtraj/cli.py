@@ -7,6 +7,7 @@
     torchtraj testset --config configs/testsets/distance_groups.yaml
     torchtraj study --config configs/study/paper.yaml              # the paper's experiments
     torchtraj report --config configs/study/paper_report.yaml
+    torchtraj export --policy runs/quickstart --out policy.pt2      # a torch-only file of the learned law
     torchtraj forget_history --run_dir results/curves/halton__ensemble__seed0/run   # resume without approximators/
     torchtraj fit --config ... --print_config                   # the full resolved config
 
@@ -203,6 +204,29 @@ class Workbench:
         print(f"learning curve written to {path}")
         return path
 
+    def export(self, model: None = None, datamodule: None = None, *, policy: Path, out: Path,
+               overwrite: bool = False, attempt: int | None = None, budget: int | None = None) -> Path:
+        """Export a run's learned policy as a file that runs with torch alone.
+
+        The file (a torch.export program with a JSON record) computes u = clip(mean(x)) for states
+        x (B, n_x): the approximator's mean with its input and output scaling, clipped to the control
+        box; it also records the state and control names, the boxes, the LQR-PI hand-over gains, the
+        torchtraj version and commit and probe states to verify on load.  Load it with
+        torchtraj.exported.load_exported (or Controller.from_file for a control loop).
+
+        Args:
+            policy: the run directory.
+            out: the file to write (e.g. policy.pt2).
+            overwrite: replace out if it exists.
+            attempt: export the approximator after this (0-based) attempt instead of the last.
+            budget: export the approximator after the attempt that completed budget successful trajectories.
+        """
+        from torchtraj.experiment import export_run
+
+        path = export_run(policy, out, overwrite, attempt=attempt, budget=budget)
+        print(f"exported {policy} to {path}")
+        return path
+
     def forget_history(self, model: None = None, datamodule: None = None, *, run_dir: Path) -> list[str]:
         """Let a run continue without the per-attempt approximators it no longer has.
 
@@ -321,7 +345,8 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "forget_history", "robustness")}
+                                                                   "report", "export", "forget_history",
+                                                                   "robustness")}
 
     def init_parser(self, **kwargs):
         import lightning.pytorch as pl

@@ -48,6 +48,11 @@ class NotFittedError(TorchTrajError, RuntimeError):
     """A model was used for prediction before it was fitted."""
 
 
+class ExportError(TorchTrajError, ValueError):
+    """A policy cannot be exported as asked: no trained approximator, an unbounded control box, an
+    output that exists (without ``overwrite``), a program that does not reproduce the library."""
+
+
 class LockedError(TorchTrajError, RuntimeError):
     """A run directory or store is in use by another process (names the holder)."""
 

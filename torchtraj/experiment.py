@@ -151,6 +151,33 @@ def evaluate_run(policy, testset, out_dir, **settings) -> dict:
 
 
 # --- configs: the objects of a fit config, without the command line ------------------------
+def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = None,
+               budget: int | None = None) -> Path:
+    """Export the policy of the run directory ``policy`` (after ``attempt`` or ``budget``, default its
+    last) to the torch-only file ``out`` (:func:`torchtraj.export.export_policy`); returns the path.
+
+    An :class:`~torchtraj.errors.ExportError` for a run without a trained approximator, an
+    unbounded control box or an existing ``out`` without ``overwrite``."""
+    from torchtraj.errors import ExportError, StoreError
+    from torchtraj.export import export_policy
+    from torchtraj.learning.rundir import RunDirectory
+    from torchtraj.policy import load_policy
+
+    run = RunDirectory(policy)
+    if Path(out).exists() and not overwrite:
+        raise ExportError(f"{out} exists; pass --overwrite to replace it")
+    if not run.info.is_file():
+        raise ExportError(f"{run.root} is not a torchtraj run directory (no {run.info.name})")
+    if attempt is None and budget is None and not run.latest_approximator.is_file():
+        raise ExportError(f"{run.root} has no trained approximator ({run.latest_approximator.name} missing): "
+                          "the run stopped before its first fit; continue it with torchtraj fit")
+    try:
+        trained = load_policy(run.root, attempt, budget=budget)
+    except StoreError as exc:
+        raise ExportError(f"{run.root}: no trained approximator to export ({exc})") from exc
+    return export_policy(trained, out, overwrite, source=str(run.root))
+
+
 def fit_settings(
     system: ControlSystem | None = None,
     problem: dict | None = None,

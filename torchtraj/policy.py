@@ -66,6 +66,21 @@ class TrainedPolicy:
 
 
 def _resolve_system(recorded: ControlSystem, override) -> ControlSystem:
+    def export(self, out, overwrite: bool = False, **options):
+        """Write this policy as a torch-only export file (:func:`torchtraj.export.export_policy`:
+        the clipped mean, the hand-over gains, provenance and probes); returns the path."""
+        from torchtraj.export import export_policy
+
+        return export_policy(self, out, overwrite, **options)
+
+    def controller(self, handover: bool = True, **settings):
+        """A :class:`~torchtraj.exported.Controller` (``reset()``, ``step(x, dt) -> u``) of this
+        policy with the evaluation's LQR-PI hand-over (``settings`` as in :meth:`closed_loop`)."""
+        from torchtraj.controller import controller_from_policy
+
+        return controller_from_policy(self, handover, **settings)
+
+
     if override is None:
         return recorded
     system = as_system(override)
