@@ -59,7 +59,7 @@ def test_every_documented_option_has_help(capsys):
         assert words in text.split(option, 2)[-1][:200], option
 
 
-def test_old_trainer_section_still_loads_with_a_deprecation(tmp_path):
+def test_old_trainer_section_still_loads_with_a_future_warning(tmp_path):
     old = tmp_path / "old.yaml"
     old.write_text("trainer:\n  run_dir: runs/old_name\n  progress: false\n")
     with warnings.catch_warnings(record=True) as caught:
@@ -67,9 +67,9 @@ def test_old_trainer_section_still_loads_with_a_deprecation(tmp_path):
         cli = TorchTrajCLI(args=["fit", "--config", str(CONFIGS / "double_integrator_gp.yaml"), "--config", str(old)],
                            instantiate_only=True)
     assert cli.trainer.run_dir == Path("runs/old_name") and cli.trainer.progress is False
-    assert any(issubclass(w.category, DeprecationWarning) and "run:" in str(w.message) for w in caught)
+    assert any(issubclass(w.category, FutureWarning) and "run:" in str(w.message) for w in caught)
     from torchtraj.experiment import load_fit_config
 
-    with pytest.warns(DeprecationWarning, match="run:"):
+    with pytest.warns(FutureWarning, match="run:"):
         config = load_fit_config([CONFIGS / "double_integrator_gp.yaml", {"trainer": {"run_dir": "x"}}])
     assert config.run["run_dir"] == "x"

@@ -25,9 +25,11 @@ fail before any work starts.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import inspect
 import json
 import logging
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -334,6 +336,8 @@ class TorchTrajCLI(LightningCLI):
         from torchtraj.strict_yaml import check_config_args
 
         check_config_args(sys.argv[1:] if args is None else args)  # UTF-8, no key twice: naming file and key
+        args = self._old_trainer_options(args)
+        self._argv = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
         kwargs = {"prog": "torchtraj", "description": DESCRIPTION,
                   "formatter_class": argparse.RawDescriptionHelpFormatter}
         for name in self.subcommands():
@@ -341,6 +345,22 @@ class TorchTrajCLI(LightningCLI):
                             "formatter_class": argparse.RawDescriptionHelpFormatter}
         super().__init__(trainer_class=Workbench, save_config_callback=None, seed_everything_default=0,
                          auto_configure_optimizers=False, args=args, run=run, parser_kwargs=kwargs)
+
+    @staticmethod
+    def _old_trainer_options(args):
+        """``--trainer.KEY`` on the command line, the run group's name before 0.2.0, becomes
+        ``--run.KEY`` with a FutureWarning (so --print_config and the run agree; an unknown key is
+        refused naming run)."""
+        argv = sys.argv[1:] if args is None else args
+        if isinstance(argv, dict) or not any(str(a).startswith("--trainer") for a in argv):
+            return args
+        warnings.warn("`--trainer.*` options are now `--run.*` (the fit config's `run:` section); rename them",
+                      FutureWarning, stacklevel=3)
+        renamed = ["--run" + str(a)[len("--trainer"):] if str(a).startswith("--trainer") else a for a in argv]
+        if args is None:
+            sys.argv[1:] = renamed
+            return None
+        return renamed
 
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
@@ -379,18 +399,20 @@ class TorchTrajCLI(LightningCLI):
             return
         parser.add_class_arguments(Workbench, "run", instantiate=False, sub_configs=True)
         parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
-        # the name of the run group before 0.3; read, with a deprecation warning, never advertised
+        # the name of the run group before 0.2.0; read, with a FutureWarning, never advertised
         parser.add_argument("--trainer", type=dict | None, default=None, help=argparse.SUPPRESS)
 
     def before_instantiate_classes(self) -> None:
         self._resolve_references()
+        if self.subcommand == "evaluate":
+            self._beside_the_default_evaluation()
         if self.subcommand != "fit":
             return
         config = self.config["fit"]
         old = config.get("trainer")
         if old:
             warnings.warn("the fit config's `trainer:` section is now called `run:` (trainer is Lightning's "
-                          "Trainer, which torchtraj's run settings are not); rename it", DeprecationWarning,
+                          "Trainer, which torchtraj's run settings are not); rename it", FutureWarning,
                           stacklevel=2)
             unknown = set(old) - set(inspect.signature(Workbench).parameters)
             if unknown:
@@ -401,6 +423,18 @@ class TorchTrajCLI(LightningCLI):
                 config["run"][key] = value
         if "trainer" in config:
             del config["trainer"]
+
+    def _beside_the_default_evaluation(self) -> None:
+        """``evaluate --budget K`` (or ``--attempt N``) without ``--out_dir`` on the command line writes to
+        ``<out_dir>_budget_K`` (``_attempt_N``) beside the config's evaluation, not over it."""
+        config = self.config["evaluate"]
+        if any(a == "--out_dir" or str(a).startswith("--out_dir=") for a in self._argv):
+            return
+        for key in ("budget", "attempt"):
+            if config.get(key) is not None:
+                out = Path(config.get("out_dir") or "evaluation")
+                config["out_dir"] = str(out.with_name(f"{out.name}_{key}_{int(config[key])}"))
+                return
 
     #: settings files a subcommand's config may name, read against the config's folder (fit: stored
     #: resolved, as the settings themselves, in RUN_DIR/config.yaml)
@@ -470,9 +504,28 @@ def main(args=None) -> None:
     if argv[:1] == ["configs"]:  # the shipped configurations: not a LightningCLI subcommand
         from torchtraj.configfiles import main as configs_main
 
-        configs_main(argv[1:])
+        with _domain_errors():
+            configs_main(argv[1:])
         return
-    TorchTrajCLI(args=args)
+    with _domain_errors():
+        TorchTrajCLI(args=args)
+
+
+@contextlib.contextmanager
+def _domain_errors():
+    """A torchtraj error (bad input: a config, a path, a damaged file) ends the command with one line,
+    ``torchtraj: error: ...``, and exit status 2 (argparse's for bad arguments); ``TORCHTRAJ_DEBUG=1``
+    shows the traceback instead."""
+    from torchtraj.errors import TorchTrajError
+
+    try:
+        yield
+    except TorchTrajError as exc:
+        if os.environ.get("TORCHTRAJ_DEBUG", "").strip() not in ("", "0"):
+            raise
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"torchtraj: error: {message} (TORCHTRAJ_DEBUG=1 shows the traceback)", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

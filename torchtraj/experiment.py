@@ -280,11 +280,11 @@ def load_fit_config(configs: list[str | Path | dict], overrides: dict | None = N
         if not isinstance(data, dict):
             raise ConfigError(f"{config}: a fit config is a mapping")
         data = _resolve_handover(data, None if isinstance(config, dict) else Path(config).parent)
-        if "trainer" in data:  # the run group's name before 0.3
+        if "trainer" in data:  # the run group's name before 0.2.0
             import warnings
 
             warnings.warn(f"{config if not isinstance(config, dict) else 'a fit config'}: the `trainer:` section is "
-                          "now called `run:`; rename it", DeprecationWarning, stacklevel=2)
+                          "now called `run:`; rename it", FutureWarning, stacklevel=2)
             data = {**data, "run": _merge(data.get("run") or {}, data["trainer"] or {})}
             del data["trainer"]
         merged = _merge(merged, data)

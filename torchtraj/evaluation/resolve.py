@@ -88,6 +88,11 @@ def resolve(policy, system=None, problem=None, handover: bool = False,
     source = type(policy).__name__
     is_path = isinstance(policy, (str, os.PathLike))
     is_run = is_path and Path(policy).is_dir() and (Path(policy) / "run.json").is_file()
+    if is_path and not is_run and (":" not in str(policy) or Path(policy).exists()):
+        why = "is a folder without run.json" if Path(policy).is_dir() else "is a file" if Path(policy).exists() \
+            else "does not exist"
+        raise ConfigError(f"policy {str(policy)!r}: {why}; expected a run directory "
+                          "or an entry point 'package.module:attribute' (`torchtraj fit` makes run directories)")
     if (attempt is not None or budget is not None) and not is_run:
         what = repr(policy) if is_path else f"a {source}"
         raise ConfigError(f"attempt and budget select an approximator of a run directory; {what} is not one")

@@ -60,24 +60,32 @@ def evaluate(
             approximator with ``predict_mean``, a trained policy, or a factory of one), or a Policy.
         testset: a trajectory-store directory (e.g. from ``torchtraj testset``).
         out_dir: where ``per_trajectory.csv``, ``summary.json`` and the figures go.
-        system, system_config: the system (an alias, a class path or class_path/init_args) and its
-            constructor arguments.  A run directory brings its own: then they override it, and
-            another system class than the run's is a ConfigError.
+        system: the system (an alias, a class path or class_path/init_args).  A run directory brings
+            its own: then it overrides the run's, and another system class than the run's is a ConfigError.
+        system_config: the system's constructor arguments (adjusting the run's or ``system``'s).
         problem: overrides of the run's problem (or of the system's default problem).
         handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
         handover_settings: hand-over settings (a dict or a YAML file of them adjusts the run's; default:
-            the run's, else scaled to the system); ``c_in``, ``c_out``, ``exit_distance`` (``"state"``, the paper:
-            ``||x - x_goal|| > c_out`` ends the run, or ``"joints"``) and ``on_exit`` (``"fail"`` or
-            ``"switch_back"``) override single settings.
-        c_succ: success threshold; reach_tol: goal ball.
+            the run's, else scaled to the system); the next four override single settings.
+        c_in: the hand-over radius: the PI controller takes over inside it.
+        c_out: the exit radius: leaving it after the hand-over ends the run (or switches back).
+        exit_distance: ``"state"`` (the paper: ``||x - x_goal|| > c_out`` ends the run) or ``"joints"``.
+        on_exit: ``"fail"`` or ``"switch_back"`` (to the learned policy) on leaving ``c_out``.
+        c_succ: success threshold of the final distance.
+        reach_tol: radius of the goal ball (reached).
         horizon_factor: horizon in units of the reference's ``t_f`` (no hand-over).
         handover_horizon: horizon in seconds with hand-over.
-        method, rtol, atol, step_size: integrator (``"dopri5"`` or fixed-step ``"rk4"``).
-        n_grid, nmse_points: output-grid points over the horizon; common-grid points for eq. 15.
+        method: the integrator, ``"dopri5"`` (adaptive) or fixed-step ``"rk4"``.
+        rtol: relative tolerance of ``dopri5``.
+        atol: absolute tolerance of ``dopri5``.
+        step_size: the step of ``rk4``.
+        n_grid: output-grid points over the horizon.
+        nmse_points: common-grid points for eq. 15 (NMSE against the reference).
         batch_size: trajectories simulated together; the table is rewritten after each batch.
         limit: evaluate only the first ``limit`` test trajectories.
         n_plot: trajectories drawn in joint space and Cartesian space.
         label: name of this policy in the figures (default: ``out_dir``'s name).
+        progress: show a progress bar over the batches.
         attempt: evaluate the run directory's approximator after this (0-based) attempt.
         budget: evaluate the run directory's approximator after its ``budget``-th successful
             trajectory (a point of a learning curve; no retraining).

@@ -35,6 +35,8 @@ def load_testset(testset) -> list[ReferenceCase]:
         from torchtraj.ocp.store import MANIFEST, TrajectoryStore
 
         root = Path(testset)
+        if not root.exists():
+            raise StoreError(f"{root}: the test set does not exist; generate it with `torchtraj testset` first")
         if not (root / MANIFEST).is_file():
             raise StoreError(f"{root}: not a trajectory store (no {MANIFEST}); generate it with "
                              "`torchtraj testset` first")

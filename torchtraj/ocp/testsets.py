@@ -84,10 +84,26 @@ def generate_testset(
 ) -> TrajectoryStore:
     """Solve test set ``name`` into the store at ``out``; keys already stored are skipped.
 
-    ``system`` is a system instance, an alias (``manutec_r3``) or a class path (``mypkg.MyArm``,
-    importable in the worker processes too), built with ``system_config``.
     Failed solves are stored too (``success=False`` with the reason), so a rerun does
     not repeat them; the evaluator filters on ``success``.  Returns the store.
+
+    Args:
+        name: ``distance_groups`` (starts at distances 0.05, ..., 0.3 from the problem's start) or
+            ``previous_work`` (starts drawn as in the previous work).
+        out: the trajectory-store directory.
+        n_per_group: starts per distance group (``distance_groups``).
+        n_total: number of starts (``previous_work``).
+        seed: seed of the start states' draw.
+        system: a system instance, an alias (``manutec_r3``) or a class path (``mypkg.MyArm``,
+            importable in the worker processes too).
+        system_config: the system's constructor arguments.
+        method: the transcription: ``trapezoidal``, ``hermite_simpson`` or ``radau``.
+        intervals: collocation intervals.
+        degree: collocation degree (``radau``).
+        ipopt_options: options passed to IPOPT.
+        executor: how solves run side by side: ``serial``, ``process`` or ``ray`` (or class_path/init_args).
+        workers: worker processes (default: one per CPU).
+        progress: show a progress bar.
     """
     for label, value, minimum in (("n_per_group", n_per_group, 1), ("n_total", n_total, 1),
                                   ("intervals", intervals, 1), ("degree", degree, 1), ("seed", seed, 0)):

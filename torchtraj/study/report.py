@@ -101,11 +101,13 @@ def per_group(study: Path, cells: list[str], evaluation: str) -> pd.DataFrame:
 def write_report(study: Path, figures: list[dict] | None = None, comparisons: list[str] | None = None) -> Path:
     """Write ``report.md`` and the figures; returns the report's path.
 
-    ``figures``: items ``{"kind": "fig2", "name": ..., "evaluation": ..., "cells": {label: cell}}`` or
-    ``{"kind": "fig3", "name": ..., "cells": {label: [cell, evaluation]}}`` or
-    ``{"kind": "curves", "name": ..., "evaluation": ..., "metric": "success" | "reached"}`` (a study
-    run with ``budgets``).
-    ``comparisons``: evaluations to tabulate per scenario and approximator.
+    Args:
+        study: the study directory (``torchtraj study``'s ``out``).
+        figures: items ``{"kind": "fig2", "name": ..., "evaluation": ..., "cells": {label: cell}}`` or
+            ``{"kind": "fig3", "name": ..., "cells": {label: [cell, evaluation]}}`` or
+            ``{"kind": "curves", "name": ..., "evaluation": ..., "metric": "success" | "reached"}`` (a study
+            run with ``budgets``).
+        comparisons: evaluations to tabulate per scenario and approximator.
     """
     study = Path(study)
     parts = [f"# Study `{study}`\n"]

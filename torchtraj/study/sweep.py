@@ -162,7 +162,8 @@ def run_study(
         evaluations: evaluation name -> arguments of :func:`torchtraj.evaluation.evaluate` (``testset``,
             ``handover``, ...; system, problem and hand-over settings come from each run).
         fit_overrides: settings of every fit over its configs (e.g. ``{budget: 10}``, dotted keys allowed).
-        executor, workers: how cells run side by side (``serial``, ``process`` or ``ray``).
+        executor: how cells run side by side: ``serial``, ``process`` or ``ray`` (or class_path/init_args).
+        workers: cells at a time (default: one per CPU).
         budgets: a learning-curve study: every run goes to ``max(budgets)`` successful trajectories
             and every evaluation is made of the policy after each budget (``<evaluation>/budget_<k>/``),
             from the run's saved per-attempt approximators.
