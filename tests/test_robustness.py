@@ -389,3 +389,29 @@ def test_plant_sweep_is_continuous_and_its_nominal_point_is_the_evaluation(tiny_
     with pytest.raises(ConfigError, match="whole number"):
         robustness([str(runs[0])], testset, "delay", [0.5], tmp_path / "q", sample_time=0.1)
     assert not (tmp_path / "q").exists()
+
+
+@pytest.mark.parametrize(("perturbation", "magnitudes"), [("disturbance", [0.3]), ("delay", [2]),
+                                                         ("sample_time", [0.1])])
+def test_batched_sweeps_keep_their_nominal_point(tiny_runs, tmp_path, drawn_figures, perturbation, magnitudes):  # noqa: F811
+    import pandas as pd
+
+    from torchtraj.evaluation import load_testset, resolve_policy
+    from torchtraj.evaluation.robustness import evaluate_sampled_cases, robustness
+
+    runs, testset = tiny_runs
+    summary = robustness([str(runs[0])], testset, perturbation, magnitudes, tmp_path / "s", sample_time=0.05,
+                         max_step=0.05, handover=True, handover_horizon=3.0, disturbance={"constant": 0.0},
+                         limit=2)
+    nominal = 0.05 if perturbation == "sample_time" else 0.0
+    assert summary["nominal"] == nominal and summary["settings"]["magnitudes"] == sorted([nominal, *magnitudes])
+    per = pd.read_csv(tmp_path / "s" / "per_trajectory.csv")
+    system = DoubleIntegrator()
+    alone = evaluate_sampled_cases(resolve_policy(str(runs[0]), handover=True), load_testset(testset)[:2], system,
+                                   system.point_to_point(), sample_time=0.05, max_step=0.05, handover=True,
+                                   handover_horizon=3.0)
+    at_nominal = per[per["magnitude"] == nominal].reset_index(drop=True)
+    assert np.array_equal(at_nominal["final_distance"].to_numpy(), alone["final_distance"].to_numpy())
+    assert list(at_nominal["event"]) == list(alone["event"])
+    perturbed = per[per["magnitude"] != nominal]["final_distance"].to_numpy()
+    assert not np.array_equal(perturbed, alone["final_distance"].to_numpy())
