@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The main job: install into .venv, then build a 60-start Manutec r3 test set (10 per distance
-# group), train the fast configuration configs/manutec_r3_fast.yaml (incremental exact GP, the
+# The main job: install torchtraj into .venv (no extras: only what the demo needs), then build a
+# 60-start Manutec r3 test set (10 per distance group), train the fast configuration configs/manutec_r3_fast.yaml (incremental exact GP, the
 # paper's four strategies with a seeded Halton sequence, 30 trajectories) into runs/quickstart, evaluate it in closed
 # loop on the 60 starts and print a short summary.  Results: runs/quickstart/evaluation.
 # Set TORCHTRAJ_SKIP_INSTALL=1 to use an environment that is already installed (TORCHTRAJ_BIN:

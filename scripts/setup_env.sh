@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create (or reuse) the project's virtual environment in .venv and install torchtraj into it.
+# Create (or reuse) the project's virtual environment in .venv and install torchtraj into it
+# (editable), with the extras named by the arguments: `bash scripts/setup_env.sh dev ray`.
 # torch is installed first at the version this project is tested with (a CPU build), so the
 # rest of the requirements do not pull another torch.
 set -euo pipefail
@@ -11,4 +12,5 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet "torch==${TORCHTRAJ_TORCH_VERSION:-2.13.0}"
-.venv/bin/python -m pip install --quiet -e ".[dev,ray]"
+EXTRAS=$(IFS=,; echo "$*")
+.venv/bin/python -m pip install --quiet -e ".${EXTRAS:+[$EXTRAS]}"

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Install everything into .venv, lint, and run the default test suite (slow experiments skipped).
+# Install torchtraj with the dev and ray extras into .venv, lint, and run the default test suite
+# (slow experiments skipped).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup_env.sh
+bash scripts/setup_env.sh dev ray
 .venv/bin/ruff check .
 .venv/bin/python -m pytest "$@"

@@ -1,4 +1,6 @@
-"""Every Python block of README.md runs as written (in a directory holding a small run named as there)."""
+"""README.md renders as meant: every code fence closed and no text on a fence line (checked by a
+CommonMark fence scanner and against markdown-it-py's parse); every Python block runs as written
+(in a directory holding a small run named as there)."""
 
 import re
 from pathlib import Path
@@ -7,6 +9,65 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCKS = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+DOCUMENTS = ["README.md", "CHANGELOG.md"]
+FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})(.*)$")
+
+
+def fence_problems(text: str) -> tuple[list[tuple[int, int]], list[str]]:
+    """The fenced code blocks of ``text`` as (opening line, closing line), 1-based, and what is wrong:
+    a fence never closed, or a line inside a block that looks like a closing fence with text after
+    it (CommonMark: a closing fence holds nothing but the fence, so such a line does not close the
+    block and the prose after it renders as code)."""
+    blocks, problems = [], []
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines):
+        match = FENCE.match(lines[i])
+        if not match or (match.group(1)[0] == "`" and "`" in match.group(2)):
+            i += 1
+            continue
+        fence, start = match.group(1), i
+        i += 1
+        while i < len(lines):
+            inner = FENCE.match(lines[i])
+            if inner and inner.group(1)[0] == fence[0] and len(inner.group(1)) >= len(fence):
+                if not inner.group(2).strip():
+                    break
+                problems.append(f"line {i + 1}: text after a fence ({lines[i].strip()[:50]!r}): it does not "
+                                "close the block, so it and what follows render as code")
+            i += 1
+        if i >= len(lines):
+            problems.append(f"line {start + 1}: the fence {lines[start].strip()!r} is never closed")
+        blocks.append((start + 1, i + 1))
+        i += 1
+    return blocks, problems
+
+
+def test_the_fence_checker_catches_an_unclosed_fence_and_text_on_a_fence_line():
+    assert fence_problems("a\n\n```bash\nx\n```\n\ntext\n") == ([(3, 5)], [])
+    assert fence_problems("```bash\nx\n``` Swapping the approximator\n\n```python\ny\n```\n")[1][0].startswith(
+        "line 3: text after a fence")
+    assert "never closed" in fence_problems("```bash\nx\n")[1][0]
+    assert fence_problems("~~~\n```\n~~~\n") == ([(1, 3)], [])
+
+
+@pytest.mark.parametrize("name", DOCUMENTS)
+def test_every_code_fence_is_closed_and_holds_no_prose(name):
+    blocks, problems = fence_problems((ROOT / name).read_text())
+    assert not problems, problems
+
+
+@pytest.mark.parametrize("name", DOCUMENTS)
+def test_markdown_it_sees_the_same_code_blocks(name):
+    markdown_it = pytest.importorskip("markdown_it")
+    text = (ROOT / name).read_text()
+    tokens = markdown_it.MarkdownIt("commonmark").parse(text)
+    fences = [(t.map[0] + 1, t.map[1]) for t in tokens if t.type == "fence"]
+    assert fences == fence_problems(text)[0]
+    lines = text.splitlines()
+    for start, end in fences:  # each block ends on a bare closing fence
+        assert end > start and FENCE.match(lines[end - 1]) and not FENCE.match(lines[end - 1]).group(2).strip(), \
+            (name, start)
 
 
 def test_the_readme_has_python_blocks():
