@@ -29,6 +29,7 @@ from typing import Any
 import gpytorch
 import torch
 
+from approximators import gp_mll
 from approximators.base import Approximator, FitReport, timed
 from approximators.filters import DataFilter, QRFilter
 from approximators.normalization import Standardizer
@@ -38,6 +39,7 @@ log = logging.getLogger(__name__)
 
 _KERNELS = ("rbf", "matern12", "matern32", "matern52")
 _OPTIMIZERS = ("lbfgs", "adam")
+_MLLS = ("dense", "gpytorch")
 
 
 class _BatchGPModel(gpytorch.models.ExactGP):
@@ -97,6 +99,23 @@ def _correlation(kernel: str, zs: torch.Tensor, z_aug_t: torch.Tensor) -> torch.
         return sr.add(1.0).mul(sr.neg().exp())
     sr = r.mul(math.sqrt(5.0))
     return sr.add(1.0).sub(e.mul(10.0 / 3.0)).mul(sr.neg().exp())  # 1 + sqrt5 r + 5/3 r^2, r^2 = -2 e
+
+
+def _cholesky_solve(L: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``(L L^T)^-1 b`` for ``L (B, N, N)`` lower triangular, ``b (B, N, k)``: two triangular solves
+    (torch's batched ``cholesky_solve`` is an order of magnitude slower on the CPU)."""
+    w = torch.linalg.solve_triangular(L, b, upper=False)
+    return torch.linalg.solve_triangular(L.transpose(-1, -2), w, upper=True)
+
+
+def _train_covariance(kernel: str, x1: torch.Tensor, x2: torch.Tensor, lengthscale: torch.Tensor,
+                      outputscale: torch.Tensor) -> torch.Tensor:
+    """Prior covariance ``(n_out, N1, N2)`` between ``x1 (N1, d)`` and ``x2 (N2, d)`` in plain torch,
+    ``lengthscale (n_out, d)``, ``outputscale (n_out,)`` (GPyTorch's kernel to round-off)."""
+    ls = lengthscale.reshape(lengthscale.shape[0], 1, -1)
+    z1 = x1.unsqueeze(0) / ls
+    sq = gp_mll.squared_distances(z1) if x2 is x1 else gp_mll.squared_distances(z1, x2.unsqueeze(0) / ls)
+    return outputscale.reshape(-1, 1, 1) * gp_mll.correlation(kernel, sq)
 
 
 def _prediction_cache(x: torch.Tensor, lengthscale: torch.Tensor, outputscale: torch.Tensor, mean: torch.Tensor,
@@ -159,6 +178,12 @@ class ExactGP(Approximator):
         refit_nll_threshold: with ``refit_every > 1``, also refit when the negative marginal log
             likelihood per point (in output units, summed over outputs) at the kept hyperparameters
             exceeds its value at the last refit by more than this many nats; ``None``: never.
+        mll: the hyperparameters' objective: ``"dense"`` (default; the exact marginal likelihood in
+            plain torch, :mod:`approximators.gp_mll`, equal to GPyTorch's to round-off and several
+            times cheaper) or ``"gpytorch"`` (GPyTorch's ``ExactMarginalLogLikelihood``).
+        hyper_points: optimise the hyperparameters on a random subset of this many training points
+            (seeded by ``seed`` and the data size) when there are more; the posterior is the exact
+            one on all the points.  ``None`` (default): on all of them.
     """
 
     needs_full_batch = True
@@ -181,6 +206,8 @@ class ExactGP(Approximator):
         dtype: str = "float64",
         refit_every: int = 1,
         refit_nll_threshold: float | None = None,
+        mll: str = "dense",
+        hyper_points: int | None = None,
     ) -> None:
         super().__init__(seed=seed, dtype=dtype, data_filter=data_filter)
         if kernel not in _KERNELS:
@@ -220,6 +247,15 @@ class ExactGP(Approximator):
             raise ConfigError(f"ExactGP: refit_nll_threshold must be None or a finite number >= 0, "
                               f"got {refit_nll_threshold}")
         self.refit_nll_threshold = None if refit_nll_threshold is None else float(refit_nll_threshold)
+        if mll not in _MLLS:
+            raise ConfigError(f"ExactGP: mll must be one of {_MLLS}, got {mll!r}")
+        self.mll = mll
+        if hyper_points is not None and (isinstance(hyper_points, bool) or hyper_points != int(hyper_points)
+                                         or int(hyper_points) < 2):
+            raise ConfigError(f"ExactGP: hyper_points must be None or an integer >= 2, got {hyper_points!r}")
+        self.hyper_points = None if hyper_points is None else int(hyper_points)
+        #: what the last hyperparameter optimisation did (evaluations, iterations, points, time)
+        self.last_refit: dict[str, Any] | None = None
         self._model: _BatchGPModel | None = None
         self._hyper: dict[str, torch.Tensor] | None = None
         self._cache: dict[str, torch.Tensor] | None = None
@@ -243,6 +279,8 @@ class ExactGP(Approximator):
             "chunk_size": self.chunk_size,
             "refit_every": self.refit_every,
             "refit_nll_threshold": self.refit_nll_threshold,
+            "mll": self.mll,
+            "hyper_points": self.hyper_points,
         }
 
     def _default_filter(self) -> DataFilter:
@@ -284,14 +322,79 @@ class ExactGP(Approximator):
             report = self._fit_keeping_hyperparameters(xn, un, start)
             if report is not None:
                 return report
-        model = self._build(xn, un, self._hyper if warm else None)
-        mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
         iters = self.warm_max_iter if warm else self.max_iter
+        x_h, u_h = self._hyper_subset(xn, un)
+        initial = self._hyper if warm else None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", gpytorch.utils.warnings.NumericalWarning)
+            if self.mll == "dense":
+                best, n_iter, n_eval = self._optimise_dense(x_h, u_h, initial, iters)
+            else:
+                best, n_iter, n_eval = self._optimise_gpytorch(x_h, u_h, initial, iters)
+        if best["state"] is None:
+            raise NonFiniteError("ExactGP: marginal likelihood was never finite; check the training data")
+        model = self._build(xn, un, best["state"])  # the exact posterior on all the data
+        model.eval()
+        self._model = model
+        self._hyper = best["state"]
+        self._cache = None
+        self._since_refit = 0
+        self.last_refit = {"evaluations": n_eval, "iterations": n_iter, "hyper_points": int(x_h.shape[0]),
+                           "n_points": int(xn.shape[0]), "mll": self.mll, "optimise_time": timed() - start}
+        subset = "" if x_h.shape[0] == xn.shape[0] else f" on {x_h.shape[0]} of {xn.shape[0]} points"
+        return FitReport(
+            loss=best["loss"], iterations=n_iter, wall_time=timed() - start,
+            n_points=int(xn.shape[0]), warm_start=warm,
+            message=f"{self.optimizer} ({self.mll}, {n_eval} evaluations{subset}), noise={self.noise.tolist()}",
+        )
+
+    def _hyper_subset(self, xn: torch.Tensor, un: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The rows ``(M, n_x)``, ``(M, n_u)`` the hyperparameters are fitted on: all of them, or with
+        ``hyper_points`` a random subset of that size (seeded by the approximator's seed and ``N``,
+        kept in the data's order)."""
+        n = xn.shape[0]
+        if self.hyper_points is None or n <= self.hyper_points:
+            return xn, un
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + n)
+        idx = torch.randperm(n, generator=gen)[: self.hyper_points].sort().values.to(xn.device)
+        return xn[idx], un[idx]
+
+    def _optimise_dense(self, xn: torch.Tensor, un: torch.Tensor, initial: dict[str, torch.Tensor] | None,
+                        iters: int) -> tuple[dict[str, Any], int, int]:
+        """Hyperparameters by the plain-torch objective (:mod:`approximators.gp_mll`), from ``initial``
+        (a GPyTorch state dict) or the defaults; returns ``({"loss", "state"}, iterations, evaluations)``."""
+        start_state = self._build(xn, un, initial).state_dict()
+        raw = gp_mll.raw_from_state(start_state)
+        bounds = gp_mll.bounds_of(self._build(xn[:1], un[:1], None),
+                                  None if self.lengthscale_prior is None else tuple(self.lengthscale_prior))
+        y = un.T.contiguous()
+        best: dict[str, Any] = {"loss": math.inf, "state": None}
+        count = [0]
+
+        def objective() -> torch.Tensor:
+            count[0] += 1
+            loss = gp_mll.dense_objective(raw, xn, y, self.kernel, bounds)
+            value = float(loss.detach())
+            if math.isfinite(value) and value < best["loss"]:
+                best["loss"] = value
+                best["state"] = gp_mll.state_from_raw(start_state, raw)
+            return loss
+
+        n_iter = self._run_optimizer(list(raw.values()), objective, iters)
+        return best, n_iter, count[0]
+
+    def _optimise_gpytorch(self, xn: torch.Tensor, un: torch.Tensor, initial: dict[str, torch.Tensor] | None,
+                           iters: int) -> tuple[dict[str, Any], int, int]:
+        """As :meth:`_optimise_dense` through GPyTorch's ``ExactMarginalLogLikelihood`` (dense Cholesky)."""
+        model = self._build(xn, un, initial)
+        mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
         best: dict[str, Any] = {"loss": math.inf, "state": None}
         model.train()
         x_batch = model.train_inputs[0]
+        count = [0]
 
         def objective() -> torch.Tensor:
+            count[0] += 1
             loss = -mll(model(x_batch), model.train_targets).sum()
             value = float(loss.detach())
             if math.isfinite(value) and value < best["loss"]:
@@ -299,48 +402,41 @@ class ExactGP(Approximator):
                 best["state"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
             return loss
 
-        n_iter = 0
         s1, s2, s3 = _exact_settings()
-        with s1, s2, s3, warnings.catch_warnings():
-            warnings.simplefilter("ignore", gpytorch.utils.warnings.NumericalWarning)
-            try:
-                if self.optimizer == "lbfgs":
-                    opt = torch.optim.LBFGS(
-                        model.parameters(), lr=1.0, max_iter=iters, line_search_fn="strong_wolfe",
-                        tolerance_grad=1e-6, tolerance_change=1e-9, history_size=20,
-                    )
+        with s1, s2, s3:
+            n_iter = self._run_optimizer(list(model.parameters()), objective, iters)
+        return best, n_iter, count[0]
 
-                    def closure() -> torch.Tensor:
-                        opt.zero_grad()
-                        loss = objective()
-                        loss.backward()
-                        return loss
+    def _run_optimizer(self, params: list[torch.Tensor], objective, iters: int) -> int:
+        """L-BFGS (strong-Wolfe line search, unit step) or Adam on ``params`` for ``iters`` iterations;
+        the final parameters are evaluated too.  A failed Cholesky stops the optimisation early (the
+        best parameters seen are kept by ``objective``).  Returns the iterations made."""
+        n_iter = 0
+        try:
+            if self.optimizer == "lbfgs":
+                opt = torch.optim.LBFGS(params, lr=1.0, max_iter=iters, line_search_fn="strong_wolfe",
+                                        tolerance_grad=1e-6, tolerance_change=1e-9, history_size=20)
 
-                    opt.step(closure)
-                    n_iter = int(opt.state[opt._params[0]].get("n_iter", 0))
-                else:
-                    opt = torch.optim.Adam(model.parameters(), lr=self.lr)
-                    for n_iter in range(1, iters + 1):  # noqa: B007 - n_iter is reported
-                        opt.zero_grad()
-                        loss = objective()
-                        loss.backward()
-                        opt.step()
+                def closure() -> torch.Tensor:
+                    opt.zero_grad()
+                    loss = objective()
+                    loss.backward()
+                    return loss
+
+                opt.step(closure)
+                n_iter = int(opt.state[opt._params[0]].get("n_iter", 0))
+            else:
+                opt = torch.optim.Adam(params, lr=self.lr)
+                for n_iter in range(1, iters + 1):  # noqa: B007 - n_iter is reported
+                    opt.zero_grad()
+                    loss = objective()
+                    loss.backward()
+                    opt.step()
+            with torch.no_grad():
                 objective()  # evaluate the final parameters too
-            except (gpytorch.utils.errors.NotPSDError, RuntimeError) as exc:
-                log.warning("GP hyperparameter optimisation stopped early: %s", exc)
-        if best["state"] is None:
-            raise NonFiniteError("ExactGP: marginal likelihood was never finite; check the training data")
-        model.load_state_dict(best["state"])
-        model.eval()
-        self._model = model
-        self._hyper = best["state"]
-        self._cache = None
-        self._since_refit = 0
-        return FitReport(
-            loss=best["loss"], iterations=n_iter, wall_time=timed() - start,
-            n_points=int(xn.shape[0]), warm_start=warm,
-            message=f"{self.optimizer}, noise={self.noise.tolist()}",
-        )
+        except (gpytorch.utils.errors.NotPSDError, RuntimeError) as exc:
+            log.warning("GP hyperparameter optimisation stopped early: %s", exc)
+        return n_iter
 
     def _after_fit(self) -> None:
         if self._pending_cache is not None:
@@ -433,8 +529,10 @@ class ExactGP(Approximator):
             L_a = old["L"] * scale.reshape(-1, 1, 1)
             if x.shape[-2] > n_old:
                 x_a, x_b = x[..., :n_old, :], x[..., n_old:, :]
-                B = model.covar_module(x_a, x_b).to_dense()
-                C = model.covar_module(x_b, x_b).to_dense()
+                ls, os_ = self._model_lengthscale(model), model.covar_module.outputscale.detach().reshape(-1)
+                new_rows = x_b[0]
+                B = _train_covariance(self.kernel, x_a[0], new_rows, ls, os_)
+                C = _train_covariance(self.kernel, new_rows, new_rows, ls, os_)
                 eye = torch.eye(C.shape[-1], dtype=C.dtype, device=C.device)
                 C = C + model.likelihood.noise.reshape(-1, 1, 1) * eye
                 W = torch.linalg.solve_triangular(L_a, B, upper=False)
@@ -446,10 +544,16 @@ class ExactGP(Approximator):
             else:
                 L = L_a
             mean = model.mean_module.constant.reshape(-1, 1)
-            alpha = torch.cholesky_solve((y - mean).unsqueeze(-1), L)
+            alpha = _cholesky_solve(L, (y - mean).unsqueeze(-1))
             outputscale = model.covar_module.outputscale.detach().reshape(-1)
             lengthscale = model.covar_module.base_kernel.lengthscale.detach().reshape(y.shape[0], -1)
         return _prediction_cache(x[0], lengthscale, outputscale, mean.reshape(-1), L, alpha, 0.0)
+
+    @staticmethod
+    def _model_lengthscale(model: _BatchGPModel) -> torch.Tensor:
+        """``(n_out, d)`` lengthscales of a batch model."""
+        ls = model.covar_module.base_kernel.lengthscale.detach()
+        return ls.reshape(ls.shape[0], -1)
 
     @staticmethod
     def _data_nll_per_point(cache: dict[str, torch.Tensor], y: torch.Tensor, u_norm: Standardizer) -> float:
@@ -487,7 +591,9 @@ class ExactGP(Approximator):
         x = model.train_inputs[0]
         y = model.train_targets
         with torch.no_grad():
-            K = model.covar_module(x, x).to_dense()
+            rows = x[0]
+            K = _train_covariance(self.kernel, rows, rows, self._model_lengthscale(model),
+                                  model.covar_module.outputscale.detach().reshape(-1))
             noise = model.likelihood.noise.reshape(-1, 1, 1)
             eye = torch.eye(K.shape[-1], dtype=K.dtype, device=K.device)
             Kn = K + noise * eye
@@ -499,7 +605,7 @@ class ExactGP(Approximator):
                     raise NonFiniteError("ExactGP: train covariance is not positive definite even with jitter")
                 L, info = torch.linalg.cholesky_ex(Kn + jitter * eye)
             mean = model.mean_module.constant.reshape(-1, 1)
-            alpha = torch.cholesky_solve((y - mean).unsqueeze(-1), L)
+            alpha = _cholesky_solve(L, (y - mean).unsqueeze(-1))
         if jitter:
             log.warning("ExactGP: added jitter %.1e to the train covariance", jitter)
         outputscale = model.covar_module.outputscale.detach().reshape(-1)
@@ -582,11 +688,11 @@ class ExactGP(Approximator):
         """Prior covariance ``(n_out, N1, N2)`` of the fitted kernels between raw inputs (no noise)."""
         if not self._fitted:
             return None
-        n_out = self._n_outputs
         with torch.no_grad():
             z1 = self._x_norm.transform(torch.as_tensor(x1).to(dtype=self._dtype, device=self._device))
-            z2 = self._x_norm.transform(torch.as_tensor(x2).to(dtype=self._dtype, device=self._device))
-            return self._model.covar_module(z1.expand(n_out, *z1.shape), z2.expand(n_out, *z2.shape)).to_dense()
+            z2 = z1 if x2 is x1 else self._x_norm.transform(
+                torch.as_tensor(x2).to(dtype=self._dtype, device=self._device))
+            return _train_covariance(self.kernel, z1, z2, self.lengthscale, self.outputscale)
 
     # ------------------------------------------------------------------ state
     def _model_state(self) -> dict[str, Any]:
@@ -602,14 +708,6 @@ class ExactGP(Approximator):
         self._since_refit = int(state.get("since_refit", 0))
         self._nll_at_refit = state.get("nll_at_refit")
 
-    def _move(self, device: torch.device) -> None:
-        if self._model is not None:
-            self._model = self._model.to(device)
-            self._model.set_train_data(
-                self._model.train_inputs[0].to(device), self._model.train_targets.to(device), strict=False
-            )
-            self._hyper = {k: v.to(device) for k, v in self._hyper.items()}
-            self._factorize()
     def _mean_module(self) -> torch.nn.Module:
         """The fast path's mean as a plain torch module (a copy of the prediction cache; no chunking)."""
         import functools
@@ -620,3 +718,11 @@ class ExactGP(Approximator):
         return KernelMean(functools.partial(_correlation, self.kernel), c["lengthscale"], c["z_aug_t"],
                           c["mean3"], c["alpha_scaled"])
 
+    def _move(self, device: torch.device) -> None:
+        if self._model is not None:
+            self._model = self._model.to(device)
+            self._model.set_train_data(
+                self._model.train_inputs[0].to(device), self._model.train_targets.to(device), strict=False
+            )
+            self._hyper = {k: v.to(device) for k, v in self._hyper.items()}
+            self._factorize()

@@ -201,6 +201,8 @@ def test_lengthscale_prior_keeps_hyperparameters_of_trajectory_data_sane():
     regular = ExactGP()
     regular.fit(x, u)
     ls_plain, ls_regular = plain.lengthscale, regular.lengthscale
-    assert float(ls_plain.max() / ls_plain.min()) > 1e3
-    assert float(ls_regular.max() / ls_regular.min()) < 1e3
+    # plain ML drifts along the unidentified directions (how far depends on where L-BFGS stops:
+    # GPyTorch's objective 1.5e3 after 100 iterations, the dense one 4e2 after 74); the prior holds them
+    assert float(ls_plain.max() / ls_plain.min()) > 1e2
+    assert float(ls_regular.max() / ls_regular.min()) < 10
     assert float(ls_regular.min()) >= regular.lengthscale_lower
