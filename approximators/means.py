@@ -51,12 +51,17 @@ class MaskedPassesMean(nn.Module):
         super().__init__()
         self.network = network
         self.n_masks = len(masks)
-        for i, mask in enumerate(masks):
-            self.register_buffer(f"mask{i}", _copy(mask))
+        keep = 1.0 - network.dropout
+        for i, mask in enumerate(masks):  # the scaled masks MLPNetwork forms on every call, formed once
+            self.register_buffer(f"mask{i}", _copy(mask / keep))
 
     def forward(self, xn: torch.Tensor) -> torch.Tensor:
-        masks = [getattr(self, f"mask{i}") for i in range(self.n_masks)]
-        return self.network(xn, masks=masks).mean(dim=0)
+        # MLPNetwork.forward with masks (one member), the scale folded into float64 buffers (an exporter
+        # must not round the Python scalar 1 / keep, as ONNX's does to float32)
+        net, h = self.network, xn.unsqueeze(0)
+        for i, layer in enumerate(net.hidden):
+            h = net.act(layer(h)) * getattr(self, f"mask{i}")
+        return net.out(h).mean(dim=0)
 
 
 class MemberMean(nn.Module):

@@ -1,7 +1,6 @@
 """Exported policies (issue 27): every backend round-trips, the file runs with torch alone, bad files
 and bad inputs fail clearly, the CLI writes it, and the Controller follows the evaluation's hand-over."""
 
-import io
 import json
 import os
 import subprocess
@@ -381,16 +380,21 @@ def test_a_controller_at_1khz_brings_the_double_integrator_to_its_goal(policies,
 
 # --------------------------------------------------------------------------- ONNX (optional extra)
 def test_the_onnx_export_agrees_within_its_stated_tolerance(policies, tmp_path):
-    pytest.importorskip("onnx")
+    onnx = pytest.importorskip("onnx")
+    pytest.importorskip("onnxscript")
     ort = pytest.importorskip("onnxruntime")
     from torchtraj.export import ONNX_TOLERANCE, export_onnx
 
-    for name in ("gp", "mc_dropout", "ensemble"):
+    for name in ("gp", "mc_dropout", "mc_dropout_fast", "ensemble"):
         path = export_onnx(policies[name], tmp_path / f"{name}.onnx")
         session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         x = _states(policies[name], n=2000)
         (u,) = session.run(None, {"x": x.numpy()})
         assert u.dtype == np.float64 and u.shape == (2000, 1)
         assert float(np.abs(u - policies[name](x).numpy()).max()) <= ONNX_TOLERANCE, name
-        with io.BytesIO(path.read_bytes()):
-            pass
+        (one,) = session.run(None, {"x": x[:1].numpy()})
+        assert one.shape == (1, 1)
+        record = json.loads({p.key: p.value for p in onnx.load(str(path)).metadata_props}["torchtraj_policy"])
+        assert record["state_names"] == ["p", "v"] and record["n_u"] == 1
+    with pytest.raises(ExportError, match="exists"):
+        export_onnx(policies["gp"], tmp_path / "gp.onnx")

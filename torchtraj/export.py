@@ -41,12 +41,15 @@ from torchtraj.exported import (
 from torchtraj.io import atomic_write_bytes
 from torchtraj.version import __version__
 
-__all__ = ["PolicyModule", "export_onnx", "export_policy", "git_commit", "policy_module"]
+__all__ = ["ONNX_TOLERANCE", "PolicyModule", "export_onnx", "export_policy", "git_commit", "policy_module"]
 
 log = logging.getLogger("torchtraj.export")
 
 #: probe states recorded in the file besides the problem's start and goal
 N_RANDOM_PROBES = 6
+#: agreement of ONNX Runtime's controls with the library's (float64; absolute, control units): its
+#: kernels (MatMul, Exp) round in another order than torch's, and a GP's weights amplify round-off
+ONNX_TOLERANCE = 1e-9
 
 
 class PolicyModule(nn.Module):
@@ -228,35 +231,41 @@ def export_policy(policy, out: str | os.PathLike, overwrite: bool = False, *, ha
 
 
 def export_onnx(policy, out: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Write the law of ``policy`` as an ONNX model (float64, dynamic batch ``x (B, n_x)`` ->
-    ``u (B, n_u)``; needs the ``onnx`` extra: ``pip install 'torchtraj[onnx]'``) with the record
-    of :func:`export_policy` (without probes' checks) as model metadata ``torchtraj_policy``."""
+    """Write the law of ``policy`` as an ONNX model (opset of ``torch.onnx``'s exporter, float64,
+    dynamic batch: input ``x (B, n_x)``, output ``u (B, n_u)``) for controllers that are not
+    Python; needs the ``onnx`` extra (``pip install 'torchtraj[onnx]'``: onnx, onnxscript,
+    onnxruntime).  The record of :func:`export_policy` (names, boxes, versions, probes) is the
+    model's metadata entry ``torchtraj_policy``.  ONNX Runtime's float64 kernels round in another
+    order than torch's: its controls agree with the library's to :data:`ONNX_TOLERANCE`."""
     out = _check_out(out, overwrite)
     try:
-        import onnx  # noqa: F401 - the exporter needs it
+        import onnx
+        import onnxscript  # noqa: F401 - torch's ONNX exporter needs it
     except ImportError as exc:
         raise ExportError("ONNX export needs the onnx extra: pip install 'torchtraj[onnx]'") from exc
     module = policy_module(policy)
     probes = probe_states(policy)
-    buffer = io.BytesIO()
-    try:
-        program = torch.onnx.export(module, (probes[:4].clone(),), dynamo=True, input_names=["x"],
-                                    output_names=["u"], dynamic_shapes={"x": {0: torch.export.Dim("batch", min=1)}})
-        model = program.model_proto
-    except Exception as exc:  # noqa: BLE001 - report any exporter failure as the export's
-        raise ExportError(f"the ONNX exporter failed ({type(exc).__name__}: {exc})") from exc
-    import onnx as _onnx
-
     with torch.no_grad():
         expected = policy(probes)
+    batch = torch.export.Dim("batch", min=1)
+    try:
+        onnx_program = torch.onnx.export(module, (probes[:4].clone(),), dynamo=True, input_names=["x"],
+                                         output_names=["u"], dynamic_shapes={"x": {0: batch}}, verbose=False)
+        model = onnx_program.model_proto
+    except Exception as exc:  # noqa: BLE001 - report any exporter failure as the export's
+        raise ExportError(f"the ONNX exporter failed ({type(exc).__name__}: {exc})") from exc
+    system = policy.system
+    record = {
+        "format": FORMAT + "-onnx", "torchtraj_version": __version__, "git_commit": git_commit(),
+        "backend": f"{type(policy.approximator).__module__}.{type(policy.approximator).__qualname__}",
+        "n_x": system.n_x, "n_u": system.n_u,
+        "state_names": _names(system, "state_names", system.n_x, "x"),
+        "control_names": _names(system, "control_names", system.n_u, "u"),
+        "state_box": policy.problem.state_box.to_dict(), "control_box": policy.problem.control_box.to_dict(),
+        "probes": {"x": probes.tolist(), "u": expected.tolist(), "tolerance": ONNX_TOLERANCE},
+    }
     entry = model.metadata_props.add()
-    entry.key = "torchtraj_policy"
-    entry.value = json.dumps({"format": FORMAT + "-onnx", "torchtraj_version": __version__,
-                              "git_commit": git_commit(), "n_x": policy.system.n_x, "n_u": policy.system.n_u,
-                              "state_names": _names(policy.system, "state_names", policy.system.n_x, "x"),
-                              "control_names": _names(policy.system, "control_names", policy.system.n_u, "u"),
-                              "control_box": policy.problem.control_box.to_dict(),
-                              "probes": {"x": probes.tolist(), "u": expected.tolist()}})
-    buffer.write(_onnx._serialize(model) if hasattr(_onnx, "_serialize") else model.SerializeToString())
-    atomic_write_bytes(out, buffer.getvalue())
+    entry.key, entry.value = "torchtraj_policy", json.dumps(record)
+    onnx.checker.check_model(model)
+    atomic_write_bytes(out, model.SerializeToString())
     return out

@@ -90,11 +90,11 @@ def _direct_call(program):
             return None
     if len(user) != 1 or [s.kind for s in sig.output_specs] != [OutputKind.USER_OUTPUT]:
         return None
-    graph, position = program.graph_module, user[0]
+    forward, position = program.graph_module.forward, user[0]  # no module hooks: a plain function
     before, after = bound[:position], bound[position + 1:]
 
     def call(x: torch.Tensor) -> torch.Tensor:
-        return graph(*before, x, *after)[0]
+        return forward(*before, x, *after)[0]
 
     return call
 
@@ -140,17 +140,21 @@ class ExportedPolicy:
                                      f"got {tuple(x.shape)}")
         if x.dtype.is_complex or x.dtype == torch.bool:
             raise ExportedInputError(f"x: expected a real floating tensor, got {x.dtype}")
-        if self.check_finite and not bool(torch.isfinite(x).all()):
-            raise ExportedInputError("x: holds NaN or infinite values")
+        # one reduction: a NaN or an infinity (of either sign) makes the sum non-finite
+        if self.check_finite and x.numel() and not math.isfinite(x.sum().item()):
+            if not bool(torch.isfinite(x).all()):
+                raise ExportedInputError("x: holds NaN or infinite values")
         return x
 
     def __call__(self, x) -> torch.Tensor:
+        """``u (B, n_u)`` for ``x (B, n_x)`` (float64 inside; ``x``'s floating dtype and device out)."""
         x = self._input(x)
         if x.shape[0] == 0:
             return x.new_zeros((0, self.n_u), dtype=x.dtype if x.dtype.is_floating_point else self._dtype)
-        xd = x.to(device="cpu", dtype=self._dtype)
+        if x.dtype == self._dtype and x.device.type == "cpu" and not x.requires_grad:
+            return self._module(x)  # the hot path of a control loop: nothing to convert
         with torch.no_grad():
-            u = self._module(xd)
+            u = self._module(x.detach().to(device="cpu", dtype=self._dtype))
         if x.dtype.is_floating_point and x.dtype != self._dtype:
             u = u.to(x.dtype)
         return u if x.device.type == "cpu" else u.to(x.device)
@@ -274,7 +278,12 @@ class Controller:
                                          f"{self.exit_distance!r}")
             box = handover.get("pi_control_box")
             self.pi_box = None if box is None else (torch.tensor(box["lower"], **kw), torch.tensor(box["upper"], **kw))
-            self._KT, self._KiT, self._q_goal = self.K.T.contiguous(), self.K_i.T.contiguous(), self.x_goal[self.joints]
+            # the rule runs per row on Python floats (a few microseconds at one state, where torch's
+            # per-operation cost would dominate); the same IEEE operations as the library's tensors
+            self._K, self._Ki = self.K.tolist(), self.K_i.tolist()
+            self._g, self._ug = self.x_goal.tolist(), self.u_goal.tolist()
+            self._qg = [self._g[j] for j in self.joints]
+            self._box = None if self.pi_box is None else (self.pi_box[0].tolist(), self.pi_box[1].tolist())
         self.reset()
 
     @classmethod
@@ -285,56 +294,78 @@ class Controller:
 
     def reset(self) -> None:
         """Forget the mode, the integral states and the failure flags (a new run starts)."""
-        self.mode: torch.Tensor | None = None  # (B,) int64, LEARNED or PI
-        self.integral: torch.Tensor | None = None  # (B, n_i)
-        self.failed: torch.Tensor | None = None  # (B,) bool
+        self._modes: list[int] | None = None  # per row, LEARNED or PI
+        self._z: list[list[float]] = []  # per row, the integrals of the joint errors
+        self._failed: list[bool] = []
         self.steps = 0
 
-    # ------------------------------------------------------------------ the hand-over rule
-    def _distances(self, x):
-        d_q = (x[:, self.joints] - self._q_goal).norm(dim=-1)
-        d_exit = (x - self.x_goal).norm(dim=-1) if self.exit_distance == "state" else d_q
-        return d_q, d_exit
+    @property
+    def mode(self) -> torch.Tensor | None:
+        """``(B,)`` int64: each row's mode (LEARNED 0, PI 1); ``None`` before the first step."""
+        return None if self._modes is None else torch.tensor(self._modes, dtype=torch.long)
 
-    def _guard(self, d_q, d_exit, mode):
-        return torch.where(mode == PI, d_exit - self.c_out, self.c_in - d_q)
+    @property
+    def integral(self) -> torch.Tensor | None:
+        """``(B, n_i)`` float64: the integral states the next step's PI control uses."""
+        return None if self._modes is None else torch.tensor(self._z, dtype=torch.float64).reshape(len(self._z), -1)
 
-    def _transition(self, fired, mode, z):
-        entering = fired & (mode == LEARNED)
-        leaving = fired & (mode == PI)
-        z = torch.where(entering.unsqueeze(-1), torch.zeros_like(z), z)
-        mode = torch.where(entering, torch.full_like(mode, PI), mode)
+    @property
+    def failed(self) -> torch.Tensor | None:
+        """``(B,)`` bool: rows that left the PI region with ``on_exit="fail"`` (sticky until reset)."""
+        return None if self._modes is None else torch.tensor(self._failed, dtype=torch.bool)
+
+    # ------------------------------------------------------------------ the hand-over rule, per row
+    def _distances(self, row: list[float]) -> tuple[float, float]:
+        d_q = math.sqrt(sum((row[j] - q) ** 2 for j, q in zip(self.joints, self._qg)))
+        if self.exit_distance == "joints":
+            return d_q, d_q
+        return d_q, math.sqrt(sum((a - g) ** 2 for a, g in zip(row, self._g)))
+
+    def _guard(self, d_q: float, d_exit: float, mode: int) -> float:
+        return d_exit - self.c_out if mode == PI else self.c_in - d_q
+
+    def _transition(self, mode: int, z: list[float]) -> tuple[int, list[float], bool]:
+        """The fired row's ``(mode, z, failed)`` after the switch."""
+        if mode == LEARNED:
+            return PI, [0.0] * len(z), False
         if self.on_exit == "fail":
-            return mode, z, leaving
-        mode = torch.where(leaving, torch.full_like(mode, LEARNED), mode)
-        return mode, z, torch.zeros_like(fired)
+            return mode, z, True
+        return LEARNED, z, False
 
-    def _update_mode(self, x) -> None:
-        d_q, d_exit = self._distances(x)
-        if self.mode is None or self.mode.shape[0] != x.shape[0]:
-            if self.mode is not None:
-                raise ExportedInputError(f"x: this run has {self.mode.shape[0]} rows, got {x.shape[0]}; reset() first")
-            mode = (d_q <= self.c_in).long()
-            z = x.new_zeros(x.shape[0], len(self.joints))
-            fired = self._guard(d_q, d_exit, mode) >= 0
-            mode, z, failed = self._transition(fired, mode, z)
-            self.mode, self.integral, self.failed = mode, z, failed
+    def _update_row(self, k: int, row: list[float], first: bool) -> None:
+        d_q, d_exit = self._distances(row)
+        if first:
+            mode, z = (PI if d_q <= self.c_in else LEARNED), [0.0] * len(self.joints)
+            failed = False
+            if self._guard(d_q, d_exit, mode) >= 0:
+                mode, z, failed = self._transition(mode, z)
+            self._modes.append(mode)
+            self._z.append(z)
+            self._failed.append(failed)
             return
-        mode, z = self.mode, self.integral
-        fired = self._guard(d_q, d_exit, mode) >= 0
-        if bool(fired.any()):
-            mode, z, failed = self._transition(fired, mode, z)
-            again = fired & (self._guard(d_q, d_exit, mode) >= 0) & ~failed
-            if bool(again.any()):
-                mode, z, failed2 = self._transition(again, mode, z)
-                failed = failed | (failed2 & again)
-            self.failed = self.failed | failed
-        self.mode, self.integral = mode, z
+        mode, z = self._modes[k], self._z[k]
+        if self._guard(d_q, d_exit, mode) >= 0:
+            mode, z, failed = self._transition(mode, z)
+            if not failed and self._guard(d_q, d_exit, mode) >= 0:
+                mode, z, failed = self._transition(mode, z)
+            self._modes[k], self._z[k] = mode, z
+            self._failed[k] = self._failed[k] or failed
 
-    def _pi_control(self, x, z):
-        u = self.u_goal - (x - self.x_goal) @ self._KT - z @ self._KiT
-        if self.pi_box is not None:
-            u = torch.maximum(torch.minimum(u, self.pi_box[1]), self.pi_box[0])
+    def _pi_row(self, row: list[float], z: list[float]) -> list[float]:
+        dx = [a - g for a, g in zip(row, self._g)]
+        u = []
+        for i in range(self.n_u):
+            acc = 0.0
+            for kij, d in zip(self._K[i], dx):
+                acc += d * kij
+            v = self._ug[i] - acc
+            acc = 0.0
+            for kij, zi in zip(self._Ki[i], z):
+                acc += zi * kij
+            v = v - acc
+            if self._box is not None:
+                v = max(min(v, self._box[1][i]), self._box[0][i])
+            u.append(v)
         return u
 
     def step(self, x, dt: float) -> torch.Tensor:
@@ -352,21 +383,32 @@ class Controller:
         if self.handover is None:
             u = self.law(x2)
             return u[0] if single else u
-        xd = x2.to(dtype=torch.float64, device="cpu")
-        if not bool(torch.isfinite(xd).all()):
+        xd = x2 if x2.dtype == torch.float64 and x2.device.type == "cpu" else x2.to(torch.float64).cpu()
+        rows = xd.tolist()
+        if not all(math.isfinite(v) for row in rows for v in row):
             raise ExportedInputError("x: holds NaN or infinite values")
-        self._update_mode(xd)
-        is_pi = self.mode == PI
-        n_pi = int(is_pi.sum())
-        if n_pi == 0:
-            u = self.law(xd).to(torch.float64)
-        elif n_pi == xd.shape[0]:
-            u = self._pi_control(xd, self.integral)
+        first = self._modes is None
+        if first:
+            self._modes = []
+        elif len(self._modes) != len(rows):
+            raise ExportedInputError(f"x: this run has {len(self._modes)} rows, got {len(rows)}; reset() first")
+        for k, row in enumerate(rows):
+            self._update_row(k, row, first)
+        n_pi = sum(m == PI for m in self._modes)
+        if n_pi == len(rows):
+            u = torch.tensor([self._pi_row(row, z) for row, z in zip(rows, self._z)], dtype=torch.float64)
         else:
-            u = torch.where(is_pi.unsqueeze(-1), self._pi_control(xd, self.integral), self.law(xd).to(torch.float64))
-        if n_pi:
-            error = xd[:, self.joints] - self._q_goal
-            self.integral = self.integral + dt * error * is_pi.unsqueeze(-1).to(torch.float64)
+            u = self.law(xd)
+            if u.dtype != torch.float64:
+                u = u.to(torch.float64)
+            if n_pi:
+                u = u.clone()
+                for k, (row, z) in enumerate(zip(rows, self._z)):
+                    if self._modes[k] == PI:
+                        u[k] = torch.tensor(self._pi_row(row, z), dtype=torch.float64)
+        for k, row in enumerate(rows):  # forward Euler on the integrals of the PI rows
+            if self._modes[k] == PI:
+                self._z[k] = [zi + dt * (row[j] - q) for zi, j, q in zip(self._z[k], self.joints, self._qg)]
         if x.dtype.is_floating_point and x.dtype != torch.float64:
             u = u.to(x.dtype)
         u = u if x.device.type == "cpu" else u.to(x.device)
@@ -375,4 +417,4 @@ class Controller:
     @property
     def in_pi(self) -> bool:
         """Whether every row is in PI mode now (``False`` before the first step)."""
-        return self.mode is not None and bool((self.mode == PI).all())
+        return self._modes is not None and all(m == PI for m in self._modes)
