@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from torchtraj.cli import TorchTrajCLI, main
+from torchtraj.cli import TorchTrajCLI
+from torchtraj.console import main
 from torchtraj.errors import ConfigError, StoreError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +60,8 @@ def test_the_console_script_prints_one_line_and_exits_2(tmp_path):
                           text=True, timeout=300)
     assert done.returncode == 2, done.stderr[-2000:]
     lines = [line for line in done.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("torchtraj: error: policy 'runs/nonexistent': does not exist")
+    assert len(lines) == 1
+    assert lines[0].startswith("torchtraj: error: ConfigError: policy 'runs/nonexistent': does not exist")
 
 
 def _parsers():

@@ -504,18 +504,17 @@ def main(args=None) -> None:
     if argv[:1] == ["configs"]:  # the shipped configurations: not a LightningCLI subcommand
         from torchtraj.configfiles import main as configs_main
 
-        with _domain_errors():
-            configs_main(argv[1:])
+        configs_main(argv[1:])
         return
-    with _domain_errors():
-        TorchTrajCLI(args=args)
+    TorchTrajCLI(args=args)
 
 
 @contextlib.contextmanager
-def _domain_errors():
-    """A torchtraj error (bad input: a config, a path, a damaged file) ends the command with one line,
-    ``torchtraj: error: ...``, and exit status 2 (argparse's for bad arguments); ``TORCHTRAJ_DEBUG=1``
-    shows the traceback instead."""
+def domain_errors():
+    """The console script's handling of a torchtraj error (bad input: a config, a path, a damaged
+    file): one line, ``torchtraj: error: KIND: ...``, and exit status 2 (argparse's for bad arguments);
+    ``TORCHTRAJ_DEBUG=1`` shows the traceback instead.  (:func:`main` itself raises, for callers in
+    Python.)"""
     from torchtraj.errors import TorchTrajError
 
     try:
@@ -523,8 +522,9 @@ def _domain_errors():
     except TorchTrajError as exc:
         if os.environ.get("TORCHTRAJ_DEBUG", "").strip() not in ("", "0"):
             raise
-        message = " ".join(str(exc).split()) or type(exc).__name__
-        print(f"torchtraj: error: {message} (TORCHTRAJ_DEBUG=1 shows the traceback)", file=sys.stderr)
+        message = " ".join(str(exc).split())
+        print(f"torchtraj: error: {type(exc).__name__}: {message} (TORCHTRAJ_DEBUG=1 shows the traceback)",
+              file=sys.stderr)
         raise SystemExit(2) from None
 
 

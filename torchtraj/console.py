@@ -12,6 +12,8 @@ def main(args=None) -> None:
     from torchtraj.runtime import configure_threads
 
     configure_threads()
+    from torchtraj.cli import domain_errors
     from torchtraj.cli import main as cli_main
 
-    cli_main(args)
+    with domain_errors():  # a torchtraj error: one line and exit status 2 (TORCHTRAJ_DEBUG=1: the traceback)
+        cli_main(args)
