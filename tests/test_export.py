@@ -398,3 +398,31 @@ def test_the_onnx_export_agrees_within_its_stated_tolerance(policies, tmp_path):
         assert record["state_names"] == ["p", "v"] and record["n_u"] == 1
     with pytest.raises(ExportError, match="exists"):
         export_onnx(policies["gp"], tmp_path / "gp.onnx")
+
+
+def test_the_exported_law_in_closed_loop_gives_the_library_s_per_start_outcomes(run, tmp_path):
+    # the evaluation's closed loop (dopri5, hand-over, box and goal events) from distance-group-like
+    # starts, once with the library's mean and once with the exported file's
+    from torchtraj.ocp.testsets import sample_starts
+    from torchtraj.simulation import LearnedPolicy, simulate
+
+    policy = torchtraj.load_policy(run)
+    law = load_exported(policy.export(tmp_path / "p.pt2"))
+
+    class Exported:  # the file's law where the simulator expects an approximator
+        def predict_mean(self, x):
+            return law(x)
+
+    problem, system = policy.problem, policy.system
+    distances = np.repeat([0.05, 0.1, 0.15, 0.2, 0.25, 0.3], 5)
+    x0 = torch.as_tensor(sample_starts(problem.x_start, distances, problem.state_box, np.random.default_rng(0)))
+    goal = torch.as_tensor(problem.x_goal)
+    exported_loop = policy.handover.build(system, LearnedPolicy(Exported(), problem.control_box), problem.x_goal,
+                                          problem.u_goal)
+    results = [simulate(system, loop, x0, 10.0, goal=goal) for loop in (policy.closed_loop(handover=True),
+                                                                        exported_loop)]
+    library, exported = results
+    assert library.event == exported.event and len(set(library.event)) >= 1
+    torch.testing.assert_close(exported.x_final, library.x_final, rtol=0, atol=1e-9)
+    torch.testing.assert_close(exported.switch_time, library.switch_time, rtol=0, atol=1e-9, equal_nan=True)
+    torch.testing.assert_close(exported.event_time, library.event_time, rtol=0, atol=1e-9)
