@@ -38,7 +38,7 @@ def test_previous_work_starts_and_redraws_outside_the_box():
     box = Box([0.0, 0.0], [1.0, 1.0])
     corner, _, _ = starts_for_testset("previous_work", np.zeros(2), box, n_total=30, seed=0)
     assert box.contains(corner).all()
-    with pytest.raises(ConfigError, match="unknown test set"):
+    with pytest.raises(ConfigError, match="unknown test-set design"):
         starts_for_testset("random", robot.x0, robot.state_box)
 
 

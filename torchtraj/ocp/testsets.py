@@ -62,7 +62,7 @@ def starts_for_testset(name: str, center, box: Box, n_per_group: int = 50, n_tot
         dist = rng.uniform(0.1, 0.3, size=int(n_total))
         groups = ["uniform_0.1_0.3"] * int(n_total)
     else:
-        raise ConfigError(f"unknown test set {name!r}; choose one of {list(TESTSETS)}")
+        raise ConfigError(f"unknown test-set design {name!r}; choose one of {list(TESTSETS)}")
     return sample_starts(center, dist, box, rng), dist, groups
 
 
@@ -81,6 +81,7 @@ def generate_testset(
     executor: ExecutorSpec = "process",
     workers: int | None = None,
     progress: bool = True,
+    design: str | None = None,
 ) -> TrajectoryStore:
     """Solve test set ``name`` into the store at ``out``; keys already stored are skipped.
 
@@ -88,8 +89,10 @@ def generate_testset(
     not repeat them; the evaluator filters on ``success``.  Returns the store.
 
     Args:
-        name: ``distance_groups`` (starts at distances 0.05, ..., 0.3 from the problem's start) or
-            ``previous_work`` (starts drawn as in the previous work).
+        name: the set's name (the prefix of its keys); also its design unless ``design`` is given.
+        design: how the starts are drawn: ``distance_groups`` (starts at distances 0.05, ..., 0.3
+            from the problem's start) or ``previous_work`` (starts drawn as in the previous work);
+            default: ``name``.  A report set is the same design under another name and seed.
         out: the trajectory-store directory.
         n_per_group: starts per distance group (``distance_groups``).
         n_total: number of starts (``previous_work``).
@@ -121,10 +124,14 @@ def generate_testset(
                       intervals=intervals, degree=degree, ipopt_options=ipopt_options)
     problem = model.point_to_point()
     spec.problem = problem.to_dict()
-    starts, dist, groups = starts_for_testset(name, problem.x_start, problem.state_box, n_per_group,
-                                          n_total, seed)
-    provenance = {"testset": name, "seed": seed, "n_per_group": n_per_group if name == "distance_groups" else None,
-                  "n_total": n_total if name == "previous_work" else None, "solver": spec.to_dict()}
+    design = name if design is None else design
+    starts, dist, groups = starts_for_testset(design, problem.x_start, problem.state_box, n_per_group,
+                                              n_total, seed)
+    provenance = {"testset": name, "seed": seed,
+                  "n_per_group": n_per_group if design == "distance_groups" else None,
+                  "n_total": n_total if design == "previous_work" else None, "solver": spec.to_dict()}
+    if design != name:
+        provenance["design"] = design
     with DirectoryLock(out):
         remove_stray_tmp(out)
         store = TrajectoryStore(out, provenance=provenance)

@@ -1,0 +1,41 @@
+# The held-out, five-seed study (RESULTS.md, "Current results"): the recommended configuration and
+# the paper's ablations over seeds 0-4, every run evaluated on the selection sets (everything is
+# chosen on them) and on the report sets (drawn once with seeds 100 / 101, used for nothing but
+# the figures reported).  One run per cell goes to 100 trajectories; the policy after 30 (the
+# paper's budget, configs/manutec_r3_fast.yaml) and after 100 (configs/manutec_r3.yaml) is
+# evaluated from the run's per-attempt approximators.
+#   torchtraj testset --config configs/testsets/distance_groups.yaml        (and previous_work,
+#   torchtraj testset --config configs/testsets/distance_groups_report.yaml  previous_work_report)
+#   torchtraj study --config configs/study/heldout.yaml      (resumable: run it again to continue)
+#   .venv/bin/python scripts/seed_table.py results/heldout   (the tables with their statistics)
+out: results/heldout
+base_configs:
+  recommended: configs/manutec_r3.yaml
+scenarios:
+  full: configs/scenarios/heldout/full.yaml
+  noAdj: configs/scenarios/heldout/noAdj.yaml
+  noSens: configs/scenarios/heldout/noSens.yaml
+  noSim: configs/scenarios/heldout/noSim.yaml
+  noHalt: configs/scenarios/heldout/noHalt.yaml
+  halton: configs/scenarios/seeded/halton.yaml
+  uniform_ball: configs/scenarios/seeded/uniform_ball.yaml
+grid:   # in order of priority: a partly done study has the headline first
+  - {scenarios: [full], approximators: [recommended], seeds: [0, 1, 2, 3, 4]}
+budgets: [30, 100]
+evaluations:
+  distance_groups:              # selection set, Sec. III-A: success d < 0.15, no box exit
+    testset: data/cache/testsets/distance_groups
+    n_plot: 0
+  previous_work_lqr:            # selection set, Sec. III-C: reached 1e-3 with the run's LQR-PI hand-over
+    testset: data/cache/testsets/previous_work
+    handover: true
+    n_plot: 0
+  distance_groups_report:       # report set (seed 100)
+    testset: data/cache/testsets/distance_groups_report
+    n_plot: 0
+  previous_work_report_lqr:     # report set (seed 101)
+    testset: data/cache/testsets/previous_work_report
+    handover: true
+    n_plot: 0
+executor: process
+workers: 2
