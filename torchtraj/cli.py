@@ -365,8 +365,7 @@ class TorchTrajCLI(LightningCLI):
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "export", "forget_history",
-                                                                   "robustness")}
+                                                                   "report", "export", "forget_history", "robustness")}
 
     def init_parser(self, **kwargs):
         import lightning.pytorch as pl

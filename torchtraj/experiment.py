@@ -150,7 +150,6 @@ def evaluate_run(policy, testset, out_dir, **settings) -> dict:
     return evaluate(policy, testset, out_dir, **settings)
 
 
-# --- configs: the objects of a fit config, without the command line ------------------------
 def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = None,
                budget: int | None = None) -> Path:
     """Export the policy of the run directory ``policy`` (after ``attempt`` or ``budget``, default its
@@ -178,6 +177,7 @@ def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = No
     return export_policy(trained, out, overwrite, source=str(run.root))
 
 
+# --- configs: the objects of a fit config, without the command line ------------------------
 def fit_settings(
     system: ControlSystem | None = None,
     problem: dict | None = None,

@@ -65,7 +65,6 @@ class TrainedPolicy:
                                                        self.problem.u_goal)
 
 
-def _resolve_system(recorded: ControlSystem, override) -> ControlSystem:
     def export(self, out, overwrite: bool = False, **options):
         """Write this policy as a torch-only export file (:func:`torchtraj.export.export_policy`:
         the clipped mean, the hand-over gains, provenance and probes); returns the path."""
@@ -81,6 +80,7 @@ def _resolve_system(recorded: ControlSystem, override) -> ControlSystem:
         return controller_from_policy(self, handover, **settings)
 
 
+def _resolve_system(recorded: ControlSystem, override) -> ControlSystem:
     if override is None:
         return recorded
     system = as_system(override)
