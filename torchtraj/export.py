@@ -20,7 +20,6 @@ import io
 import json
 import logging
 import os
-import subprocess
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -39,6 +38,7 @@ from torchtraj.exported import (
     weights_digest,
 )
 from torchtraj.io import atomic_write_bytes
+from torchtraj.provenance import git_commit
 from torchtraj.version import __version__
 
 __all__ = ["ONNX_TOLERANCE", "PolicyModule", "export_onnx", "export_policy", "git_commit", "policy_module"]
@@ -118,21 +118,6 @@ def probe_states(policy, n_random: int = N_RANDOM_PROBES, seed: int = 0) -> torc
     rand = lo + (hi - lo) * torch.rand((n_random, lo.shape[0]), generator=gen, dtype=torch.float64)
     fixed = torch.as_tensor(np.stack([problem.x_start, np.nan_to_num(problem.x_goal)]), dtype=torch.float64)
     return torch.cat([fixed, rand])
-
-
-def git_commit(path: str | os.PathLike | None = None) -> str | None:
-    """The commit of the git checkout holding ``path`` (default: torchtraj's source), ``"+dirty"``
-    appended where tracked files changed; ``None`` outside a checkout or without git."""
-    where = Path(path) if path is not None else Path(__file__).resolve().parent
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10)
-        if head.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=where,
-                               capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head.stdout.strip() + ("+dirty" if dirty.returncode == 0 and dirty.stdout.strip() else "")
 
 
 def _names(system, attr: str, n: int, prefix: str) -> list[str]:

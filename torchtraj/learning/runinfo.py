@@ -47,6 +47,8 @@ class RunInfo:
     points_per_trajectory: int | None = None
     handover: dict | None = None
     versions: dict = field(default_factory=dict)
+    #: the source commit ("+dirty" if tracked files changed) and every library's version
+    provenance: dict = field(default_factory=dict)
     format: int = RUN_FORMAT
 
     @classmethod
@@ -55,6 +57,7 @@ class RunInfo:
                handover: Handover | dict | None = None) -> RunInfo:
         """The record of a run of these objects."""
         from torchtraj.ocp.store import library_versions
+        from torchtraj.provenance import provenance
 
         solver_info = None
         if solver is not None:
@@ -69,7 +72,7 @@ class RunInfo:
                    data_filter=None if data_filter is None else repr(data_filter),
                    points_per_trajectory=points_per_trajectory,
                    handover=None if handover is None else Handover.from_dict(handover).to_dict(),
-                   versions=library_versions())
+                   versions=library_versions(), provenance=provenance())
 
     def to_dict(self) -> dict:
         return jsonable(asdict(self))
