@@ -70,8 +70,9 @@ def _cli(*args):
 def test_own_system_through_testset_fit_evaluate_and_load_policy(tmp_path, own_system):
     testset = tmp_path / "testset"
     # the test set through the command line, solved in two worker processes that import the user's module
+    # (for the system the policy learns: a test set of another damping is refused by the evaluation)
     _cli("testset", "--name", "previous_work", "--n_total", 4, "--out", testset, "--system", own_system,
-         "--intervals", 15, "--executor", "process", "--workers", 2, "--progress", "false")
+         "--system.init_args.damping", 0.3, "--intervals", 15, "--executor", "process", "--workers", 2, "--progress", "false")
     manifest = json.loads((testset / "manifest.json").read_text())
     assert manifest["provenance"]["solver"]["system"] == own_system
     assert len(manifest["entries"]) == 4
@@ -138,11 +139,13 @@ def test_a_run_started_from_python_loads_and_evaluates_with_its_own_problem(tmp_
     closed = policy.closed_loop(handover=True)
     assert np.allclose(closed.pi.x_goal.numpy(), [0.5, 0.0]) and (closed.c_in, closed.c_out) == (0.1, 0.5)
 
-    summary = experiment.evaluate_run(run, testset, tmp_path / "eval", handover=True, c_out=0.8, n_plot=0,
-                                      progress=False, n_grid=101, rtol=1e-6, atol=1e-7)
-    settings = summary["settings"]
-    assert settings["problem"]["x_goal"] == [0.5, 0.0]
-    assert settings["handover_settings"]["c_in"] == 0.1 and settings["handover_settings"]["c_out"] == 0.8
+    # the test set was solved towards the system's default goal: evaluating the run (goal 0.5) on it is
+    # refused, naming both (torchtraj.evaluation.match), before anything is written
+    with pytest.raises(ConfigError, match="another goal") as info:
+        experiment.evaluate_run(run, testset, tmp_path / "eval", handover=True, c_out=0.8, n_plot=0,
+                                progress=False, n_grid=101, rtol=1e-6, atol=1e-7)
+    assert "goal [0.5, 0]" in str(info.value) and "goal [0, 0]" in str(info.value)
+    assert not (tmp_path / "eval").exists()
     # the problem may be overridden explicitly, its dimensions may not
     assert np.allclose(torchtraj.load_policy(run, problem={"x_goal": [0.0, 0.0]}).problem.x_goal, [0.0, 0.0])
     with pytest.raises(ShapeError, match="x_goal"):
