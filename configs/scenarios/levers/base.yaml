@@ -1,0 +1,2 @@
+# Lever study (configs/study/levers30.yaml): the base configuration unchanged.
+budget: 30
