@@ -72,7 +72,8 @@ def test_own_system_through_testset_fit_evaluate_and_load_policy(tmp_path, own_s
     # the test set through the command line, solved in two worker processes that import the user's module
     # (for the system the policy learns: a test set of another damping is refused by the evaluation)
     _cli("testset", "--name", "previous_work", "--n_total", 4, "--out", testset, "--system", own_system,
-         "--system.init_args.damping", 0.3, "--intervals", 15, "--executor", "process", "--workers", 2, "--progress", "false")
+         "--system.init_args.damping", 0.3, "--intervals", 15, "--executor", "process", "--workers", 2,
+         "--progress", "false")
     manifest = json.loads((testset / "manifest.json").read_text())
     assert manifest["provenance"]["solver"]["system"] == own_system
     assert len(manifest["entries"]) == 4
