@@ -22,8 +22,9 @@ def subcommand_for(path: Path) -> list[str]:
         return ["fit", "--config", str(BASE), "--config", str(path)]
     if folder == "handover":  # hand-over settings, named by a fit config
         return ["fit", "--config", str(BASE), "--handover", str(path)]
-    if folder in ("testsets", "evaluate"):
-        return [{"testsets": "testset", "evaluate": "evaluate"}[folder], "--config", str(path)]
+    if folder in ("testsets", "evaluate", "robustness"):
+        return [{"testsets": "testset", "evaluate": "evaluate", "robustness": "robustness"}[folder],
+                "--config", str(path)]
     return ["fit", "--config", str(path)]
 
 
