@@ -13,7 +13,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import torch
-from threadpoolctl import threadpool_limits
 
 from torchtraj.errors import ConfigError
 
@@ -26,6 +25,10 @@ def pinned_threads(n: int | None) -> Iterator[None]:
         return
     if int(n) < 1:
         raise ConfigError(f"threads must be at least 1 (or None to leave them as they are), got {n}")
+    # imported here: threadpoolctl sets KMP_DUPLICATE_LIB_OK when imported, and importing a torchtraj
+    # module changes nothing in the process
+    from threadpoolctl import threadpool_limits
+
     before = torch.get_num_threads()
     torch.set_num_threads(int(n))
     try:
