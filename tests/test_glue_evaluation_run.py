@@ -306,7 +306,7 @@ def test_evaluate_simulates_what_evaluate_cases_does_with_every_setting(tmp_path
     pd.testing.assert_frame_equal(written, as_written(table), check_exact=True)
     assert json.loads((tmp_path / "out" / "summary.json").read_text()) == json.loads(json.dumps(summary))
     expected = {"policy": "LinearFeedback", "testset": str(store.root), "system": system_spec(system),
-                "problem": system.point_to_point().to_dict(), "handover": bool(handover),
+                "problem": system.point_to_point().to_dict(), "plant": None, "handover": bool(handover),
                 "handover_settings": None, "c_succ": 0.15, "reach_tol": 1e-3, "horizon_factor": 3.0,
                 "handover_horizon": 10.0, "method": "dopri5", "rtol": 1e-8, "atol": 1e-9, "step_size": 1e-3,
                 "n_grid": 1001, "nmse_points": 100, "label": "out", "n_cases": 3, "attempt": None, "budget": None}

@@ -415,3 +415,60 @@ def test_batched_sweeps_keep_their_nominal_point(tiny_runs, tmp_path, drawn_figu
     assert list(at_nominal["event"]) == list(alone["event"])
     perturbed = per[per["magnitude"] != nominal]["final_distance"].to_numpy()
     assert not np.array_equal(perturbed, alone["final_distance"].to_numpy())
+
+
+# ---------------------------------------------------------------------------------------------- evaluate's plant
+def test_evaluate_on_a_plant_keeps_the_model_and_without_one_is_todays_evaluation(tiny_runs, tmp_path, monkeypatch,
+                                                                                 drawn_figures):  # noqa: F811
+    import json
+
+    import pandas as pd
+
+    from torchtraj.cli import main
+    from torchtraj.evaluation import evaluate
+
+    runs, testset = tiny_runs
+    kw = {"handover": True, "handover_horizon": 3.0, "limit": 3, "n_grid": 51, "n_plot": 0, "rtol": 1e-6,
+          "atol": 1e-7, "progress": False}
+
+    def table(name):
+        return (tmp_path / name / "per_trajectory.csv").read_text()
+
+    today = evaluate(str(runs[0]), testset, tmp_path / "today", **kw)
+    assert today["settings"]["plant"] is None
+    model = DoubleIntegrator()
+    for name, plant in (("instance", DoubleIntegrator()), ("spec", system_spec(model)), ("alias", "double_integrator"),
+                        ("frictionless", Friction(model))):  # the plant equal to the model: the same bits
+        summary = evaluate(str(runs[0]), testset, tmp_path / name, plant=plant, **kw)
+        assert table(name) == table("today"), name
+        assert summary["settings"]["plant"] == json.loads(json.dumps(system_spec(as_system(plant)))), name
+        assert summary["settings"]["system"] == today["settings"]["system"]
+        assert summary["settings"]["handover_settings"] == today["settings"]["handover_settings"]
+    # another plant: the same policy and hand-over (designed on the model) fly differently
+    for name, plant in (("friction", {"class_path": "torchtraj.systems.perturbed.Friction",
+                                      "init_args": {"system": "double_integrator", "viscous": 1.0}}),
+                        ("weak", InputGain(model, gain=0.5))):
+        summary = evaluate(str(runs[0]), testset, tmp_path / name, plant=plant, **kw)
+        assert table(name) != table("today"), name
+        assert summary["settings"]["system"] == today["settings"]["system"]
+        assert summary["settings"]["handover_settings"] == today["settings"]["handover_settings"]
+    assert not np.array_equal(pd.read_csv(tmp_path / "friction" / "per_trajectory.csv")["final_distance"],
+                              pd.read_csv(tmp_path / "today" / "per_trajectory.csv")["final_distance"])
+    # from the command line: the same plant by class_path/init_args gives the same table
+    main(["evaluate", "--policy", str(runs[0]), "--testset", str(testset), "--out_dir", str(tmp_path / "cli"),
+          "--handover", "true", "--handover_horizon", "3.0", "--limit", "3", "--n_grid", "51", "--n_plot", "0",
+          "--rtol", "1e-6", "--atol", "1e-7", "--progress", "false", "--plant",
+          json.dumps({"class_path": "torchtraj.systems.perturbed.Friction",
+                      "init_args": {"system": "double_integrator", "viscous": 1.0}})])
+    assert table("cli") == table("friction")
+    assert json.loads((tmp_path / "cli" / "summary.json").read_text())["settings"]["plant"]["init_args"]["viscous"] \
+        == [1.0]
+    # other dimensions: refused naming both, before any simulation and before the output folder
+    import torchtraj.evaluation.run as run
+
+    monkeypatch.setattr(run, "evaluate_cases", lambda *a, **k: pytest.fail("simulated"))
+    with pytest.raises(ShapeError, match=r"plant ManutecR3 has 6 states and 3 controls.*model DoubleIntegrator"):
+        evaluate(str(runs[0]), testset, tmp_path / "wrong", plant="manutec_r3", **kw)
+    with pytest.raises(ShapeError, match="has 1 states and 1 controls"):  # the same controls, fewer states
+        evaluate(str(runs[0]), testset, tmp_path / "wrong", plant=Integrator(), **kw)
+    assert not (tmp_path / "wrong").exists()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from torchtraj.errors import ConfigError
+from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.evaluation import metrics as M
 from torchtraj.evaluation.evaluate import check_settings, evaluate_cases
 from torchtraj.evaluation.match import check_testset_matches
@@ -17,9 +17,20 @@ from torchtraj.evaluation.resolve import resolve
 from torchtraj.evaluation.testset import load_testset
 from torchtraj.io import atomic_write_text
 from torchtraj.simulation import Handover, Policy
-from torchtraj.systems import ControlSystem, system_spec
+from torchtraj.systems import ControlSystem, as_system, system_spec
 
-__all__ = ["evaluate"]
+__all__ = ["check_plant", "evaluate"]
+
+
+def check_plant(plant, model: ControlSystem) -> ControlSystem:
+    """The plant ``plant`` (an instance, an alias, a class path or class_path/init_args) the closed loop of a
+    policy designed on ``model`` is simulated on; a :class:`ShapeError` naming both when its state or control
+    dimension differs from the model's."""
+    plant = as_system(plant)
+    if (plant.n_x, plant.n_u) != (model.n_x, model.n_u):
+        raise ShapeError(f"the plant {plant.name} has {plant.n_x} states and {plant.n_u} controls but the model "
+                         f"{model.name} {model.n_x} and {model.n_u}: a plant must have the model's dimensions")
+    return plant
 
 
 def evaluate(
@@ -29,6 +40,7 @@ def evaluate(
     system: ControlSystem | str | None = None,
     system_config: dict | None = None,
     problem: dict | None = None,
+    plant: dict | str | ControlSystem | None = None,
     handover: bool = False,
     handover_settings: Handover | str | None = None,
     c_in: float | None = None,
@@ -64,6 +76,11 @@ def evaluate(
             its own: then it overrides the run's, and another system class than the run's is a ConfigError.
         system_config: the system's constructor arguments (adjusting the run's or ``system``'s).
         problem: overrides of the run's problem (or of the system's default problem).
+        plant: the system the closed loop is simulated on (class_path/init_args, an alias or a class path, or a
+            system object; default: the model).  The policy, the hand-over and the test set keep the model
+            they were designed for (the run's ``system``): a plant with another load, friction the model does
+            not have (:mod:`torchtraj.systems.perturbed`), ...  Other state or control dimensions than the
+            model's are a ShapeError.
         handover: switch to the LQR-designed PI controller near the goal (paper Sec. III-C).
         handover_settings: hand-over settings (a dict or a YAML file of them adjusts the run's; default:
             the run's, else scaled to the system); the next four override single settings.
@@ -109,6 +126,7 @@ def evaluate(
     resolved = resolve(policy, system, problem, handover, handover_settings, attempt=attempt, budget=budget,
                        c_in=c_in, c_out=c_out, exit_distance=exit_distance, on_exit=on_exit)
     model, problem, closed_loop = resolved.system, resolved.problem, resolved.closed_loop
+    plant_system = model if plant is None else check_plant(plant, model)
     cases = load_testset(testset)
     check_testset_matches(testset, cases, model, problem, policy=f"policy {resolved.source}",
                           compare_args=not overridden)
@@ -124,7 +142,7 @@ def evaluate(
 
     failures: list[dict] = []
     table, rollouts = evaluate_cases(
-        closed_loop, cases, model, problem, handover=handover, horizon_factor=horizon_factor,
+        closed_loop, cases, plant_system, problem, handover=handover, horizon_factor=horizon_factor,
         handover_horizon=handover_horizon, method=method, rtol=rtol, atol=atol, step_size=step_size,
         c_succ=c_succ, reach_tol=reach_tol, n_grid=n_grid, nmse_points=nmse_points,
         batch_size=batch_size, keep_rollouts=n_plot, keep_failures=n_plot, progress=progress, on_batch=save,
@@ -134,6 +152,7 @@ def evaluate(
     summary["settings"] = {
         "policy": policy if isinstance(policy, str) else type(policy).__name__,
         "testset": str(testset), "system": system_spec(model), "problem": problem.to_dict(),
+        "plant": None if plant is None else system_spec(plant_system),
         "handover": handover,
         "handover_settings": None if resolved.handover is None else resolved.handover.to_dict(),
         "c_succ": c_succ, "reach_tol": reach_tol,
