@@ -20,7 +20,7 @@ from torchtraj.console import main
 from torchtraj.errors import ConfigError, StoreError
 
 ROOT = Path(__file__).resolve().parents[1]
-SUBCOMMANDS = ["fit", "evaluate", "curve", "testset", "study", "report", "export", "forget_history"]
+SUBCOMMANDS = ["fit", "evaluate", "curve", "testset", "study", "report", "export", "forget_history", "robustness"]
 
 
 def _error_line(capsys, args) -> str:

@@ -13,7 +13,7 @@ import pytest
 from torchtraj.cli import TorchTrajCLI, Workbench
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-SUBCOMMANDS = ["fit", "evaluate", "curve", "testset", "study", "report"]
+SUBCOMMANDS = ["fit", "evaluate", "curve", "testset", "study", "report", "robustness"]
 
 
 def _help(capsys, *args) -> str:

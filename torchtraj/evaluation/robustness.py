@@ -220,10 +220,14 @@ def robustness(
             by the success rate).
         handover_horizon: horizon with hand-over [s].
         horizon_factor: horizon without hand-over, in units of the reference's t_f.
-        c_succ: success threshold; reach_tol: goal ball.
+        c_succ: success threshold: a rollout succeeds when its closest approach to the goal is below it
+            (and no failure event).
+        reach_tol: the goal ball: a rollout has reached the goal when its closest approach is below it.
         margin_level: the rate the margin keeps (0.95: reach at or above 95 percent).
         limit: only the first limit test starts.
-        method, rtol, atol: the integrator of the continuous closed loop.
+        method: the integrator of the continuous closed loop (without a sample_time), e.g. ``dopri5``.
+        rtol: relative tolerance of the continuous closed loop's integrator.
+        atol: absolute tolerance of the continuous closed loop's integrator.
 
     Returns the summary (also written to summary.json).
     """
