@@ -21,7 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 QUIET = ["--run.progress", "false", "--run.logger", "none"]
 MANUTEC_FITS = ["manutec_r3.yaml", "manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml",
-                "manutec_r3_gp_incremental.yaml"]
+                "manutec_r3_gp_incremental.yaml", "manutec_r3_0_1_0.yaml", "manutec_r3_fast_0_1_0.yaml"]
+#: the five-seed studies of the held-out protocol, each run cut to a tiny size on tiny test sets
+SEEDED_STUDIES = ["heldout.yaml", "levers30.yaml", "ablations30.yaml"]
 SCENARIOS = sorted(p.relative_to(CONFIGS / "scenarios").as_posix() for p in (CONFIGS / "scenarios").rglob("*.yaml"))
 
 COVERED = {
@@ -34,14 +36,19 @@ COVERED = {
     "manutec_r3_fast.yaml": "test_quickstart_chain",
     "testsets/quickstart.yaml": "test_quickstart_chain",
     "evaluate/quickstart.yaml": "test_quickstart_chain",
+    "evaluate/quickstart_handover.yaml": "test_quickstart_chain",
+    "robustness/double_integrator_tiny.yaml": "test_robustness.py::test_robustness_subcommand_runs_the_tiny_config",
     **{name: f"test_manutec_fit_runs[{name}] (slow)" for name in MANUTEC_FITS},
     **{f"scenarios/{name}": f"test_scenario_runs[{name}] (slow)" for name in SCENARIOS},
     "testsets/distance_groups.yaml": "test_manutec_testsets_run (slow)",
     "testsets/previous_work.yaml": "test_manutec_testsets_run (slow)",
+    "testsets/distance_groups_report.yaml": "test_manutec_testsets_run (slow)",
+    "testsets/previous_work_report.yaml": "test_manutec_testsets_run (slow)",
     "study/paper.yaml": "test_paper_study_and_report_run (slow)",
     "study/paper_report.yaml": "test_paper_study_and_report_run (slow)",
     "study/learning_curves.yaml": "test_learning_curve_study_and_report_run (slow)",
     "study/learning_curves_report.yaml": "test_learning_curve_study_and_report_run (slow)",
+    **{f"study/{name}": f"test_seeded_study_runs[{name}] (slow)" for name in SEEDED_STUDIES},
     "handover/manutec_r3_paper.yaml": "test_manutec_fit_runs (slow; every Manutec fit config names it)",
 }
 
@@ -109,6 +116,13 @@ def test_quickstart_chain(tmp_path):
         assert 0 <= row.end_time <= row.event_time
         assert 0 < row.final_distance <= float(((start - goal) ** 2).sum() ** 0.5) + 1e-12
     assert (out / "tip_path_cartesian.png").is_file()
+    # the same policy with the run's LQR-PI hand-over near the goal (configs/evaluate/quickstart_handover.yaml)
+    out = tmp_path / "evaluation_handover"
+    main(["evaluate", "--config", str(CONFIGS / "evaluate" / "quickstart_handover.yaml"), "--policy", str(run),
+          "--testset", str(testset), "--out_dir", str(out), "--limit", "2", "--n_plot", "0", "--progress", "false"])
+    table = pd.read_csv(out / "per_trajectory.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(table) == 2 and summary["settings"]["handover"] is True and summary["settings"]["n_cases"] == 2
 
 
 def test_recommended_config_is_the_fast_one_with_100_trajectories():
@@ -119,6 +133,16 @@ def test_recommended_config_is_the_fast_one_with_100_trajectories():
     assert recommended.pop("budget") == 100 and fast.pop("budget") == 30
     assert recommended.pop("run") == {"run_dir": "runs/manutec_r3"}
     assert fast.pop("run") == {"run_dir": "runs/manutec_r3_fast"}
+    assert recommended == fast
+
+
+def test_0_1_0_recommended_config_is_its_fast_one_with_100_trajectories():
+    """torchtraj 0.1.0's configurations, kept for the lever study: the same relation as above."""
+    recommended = yaml.safe_load((CONFIGS / "manutec_r3_0_1_0.yaml").read_text())
+    fast = yaml.safe_load((CONFIGS / "manutec_r3_fast_0_1_0.yaml").read_text())
+    assert recommended.pop("budget") == 100 and fast.pop("budget") == 30
+    assert recommended.pop("run") == {"run_dir": "runs/manutec_r3_0_1_0"}
+    assert fast.pop("run") == {"run_dir": "runs/manutec_r3_fast_0_1_0"}
     assert recommended == fast
 
 
@@ -140,35 +164,48 @@ def test_scenario_runs(tmp_path, name):
     assert log["strategy"].iloc[1] in {n.replace("Strategy", "").lower() for n in names} | {"goal_ball"}
 
 
-def tiny_testsets(tmp_path):
-    """The two Manutec r3 test-set configs at tiny size: 1 start per distance group, 2 previous-work starts."""
-    dg, pw = tmp_path / "dg", tmp_path / "pw"
-    main(["testset", "--config", str(CONFIGS / "testsets" / "distance_groups.yaml"), "--out", str(dg),
-          "--n_per_group", "1", "--progress", "false"])
-    main(["testset", "--config", str(CONFIGS / "testsets" / "previous_work.yaml"), "--out", str(pw),
-          "--n_total", "2", "--progress", "false"])
-    return dg, pw
+def tiny_testsets(tmp_path, report: bool = False) -> dict[str, Path]:
+    """The Manutec r3 test-set configs at tiny size (1 start per distance group, 2 previous-work
+    starts): the two selection sets and, with ``report``, the two report sets; name -> directory."""
+    names = ["distance_groups", "previous_work"]
+    names += [f"{name}_report" for name in names] if report else []
+    sets = {}
+    for name in names:
+        sets[name] = tmp_path / name
+        size = ["--n_per_group", "1"] if name.startswith("distance_groups") else ["--n_total", "2"]
+        main(["testset", "--config", str(CONFIGS / "testsets" / f"{name}.yaml"), "--out", str(sets[name]), *size,
+              "--progress", "false"])
+    return sets
 
 
-def on_tiny_testsets(evaluations: dict, dg, pw) -> dict:
-    """A study's evaluations pointed at the tiny test sets."""
-    return {name: {**spec, "testset": str(dg if spec["testset"].endswith("distance_groups") else pw)}
-            for name, spec in evaluations.items()}
+def on_tiny_testsets(evaluations: dict, sets: dict[str, Path]) -> dict:
+    """A study's evaluations pointed at the tiny test sets of the same names."""
+    return {name: {**spec, "testset": str(sets[Path(spec["testset"]).name])} for name, spec in evaluations.items()}
+
+
+def _starts(path) -> set[tuple]:
+    store = TrajectoryStore(path)
+    return {tuple(float(v) for v in store.read(key).x_start) for key in store.keys()}
 
 
 @pytest.mark.slow
 def test_manutec_testsets_run(tmp_path):
-    dg, pw = tiny_testsets(tmp_path)
-    assert len(TrajectoryStore(dg).keys()) == 6 and len(TrajectoryStore(pw).keys()) == 2
+    sets = tiny_testsets(tmp_path, report=True)
+    for name, size in (("distance_groups", 6), ("previous_work", 2), ("distance_groups_report", 6),
+                       ("previous_work_report", 2)):
+        assert len(TrajectoryStore(sets[name]).keys()) == size, name
+    # the report sets are drawn with seeds of their own: no start in common with the selection sets
+    for name in ("distance_groups", "previous_work"):
+        assert not _starts(sets[name]) & _starts(sets[f"{name}_report"]), name
 
 
 @pytest.mark.slow
 def test_paper_study_and_report_run(tmp_path):
     """configs/study/paper.yaml at budget 2 on tiny test sets (one seed in the approximator block),
     then configs/study/paper_report.yaml on it."""
-    dg, pw = tiny_testsets(tmp_path)
+    sets = tiny_testsets(tmp_path)
     paper = yaml.safe_load((CONFIGS / "study" / "paper.yaml").read_text())
-    evaluations = on_tiny_testsets(paper["evaluations"], dg, pw)
+    evaluations = on_tiny_testsets(paper["evaluations"], sets)
     grid = [dict(block, seeds=[0]) for block in paper["grid"]]
     overlay = tmp_path / "overlay.yaml"
     overlay.write_text(yaml.safe_dump({
@@ -188,9 +225,9 @@ def test_paper_study_and_report_run(tmp_path):
 def test_learning_curve_study_and_report_run(tmp_path):
     """configs/study/learning_curves.yaml cut to two GP cells (a paper strategy mix and a random
     baseline) at budgets [1, 2] on tiny test sets, then its report: both curve figures."""
-    dg, pw = tiny_testsets(tmp_path)
+    sets = tiny_testsets(tmp_path)
     study = yaml.safe_load((CONFIGS / "study" / "learning_curves.yaml").read_text())
-    evaluations = on_tiny_testsets(study["evaluations"], dg, pw)
+    evaluations = on_tiny_testsets(study["evaluations"], sets)
     overlay = tmp_path / "overlay.yaml"
     overlay.write_text(yaml.safe_dump({
         "out": str(tmp_path / "curves"), "evaluations": evaluations, "budgets": [1, 2],
@@ -209,3 +246,31 @@ def test_learning_curve_study_and_report_run(tmp_path):
     text = (tmp_path / "curves" / "report.md").read_text()
     for name in ("learning_curves_success", "learning_curves_reached"):
         assert f"## {name}" in text and (tmp_path / "curves" / f"{name}.pdf").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SEEDED_STUDIES)
+def test_seeded_study_runs(tmp_path, name):
+    """configs/study/NAME cut to the first scenario and approximator of every block with seed 0, at
+    budget 2 (budgets [1, 2] in a learning-curve study), on tiny test sets (the report sets included)."""
+    sets = tiny_testsets(tmp_path, report=True)
+    study = yaml.safe_load((CONFIGS / "study" / name).read_text())
+    grid = [dict(block, scenarios=block["scenarios"][:1], approximators=block["approximators"][:1], seeds=[0])
+            for block in study["grid"]]
+    size = {"budgets": [1, 2]} if study.get("budgets") else {"fit_overrides": ["--budget", "2"]}
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text(yaml.safe_dump({
+        "out": str(tmp_path / "study"), "evaluations": on_tiny_testsets(study["evaluations"], sets), "grid": grid,
+        **size,
+        "base_configs": {k: str(ROOT / v) for k, v in study["base_configs"].items()},
+        "scenarios": {k: str(ROOT / v) for k, v in study["scenarios"].items()}}))
+    main(["study", "--config", str(CONFIGS / "study" / name), "--config", str(overlay)])
+    records = json.loads((tmp_path / "study" / "cells.json").read_text())
+    assert len(records) == len(grid) and all("error" not in r for r in records)
+    from torchtraj.study.sweep import evaluation_dir
+
+    for record in records:
+        for evaluation in study["evaluations"]:
+            for budget in size.get("budgets", [None]):
+                out = evaluation_dir(tmp_path / "study" / record["name"], evaluation, budget)
+                assert (out / "summary.json").is_file(), (record["name"], evaluation, budget)
