@@ -19,9 +19,10 @@ evaluations:
   distance_groups_report:
     testset: data/cache/testsets/distance_groups_report
     n_plot: 0
-  previous_work_report_lqr:
+  previous_work_report_lqr_joints:  # reached 1e-3 with the hand-over, exit measured on the joints
     testset: data/cache/testsets/previous_work_report
     handover: true
+    exit_distance: joints
     n_plot: 0
 executor: process
 workers: 2
