@@ -1,8 +1,8 @@
-# The fast Manutec r3 configuration: configs/manutec_r3.yaml with 30 trajectories instead of 100
-# (about 20 s on this 2-core machine; over seeds 0-2 88 % success and 85 % reach with the hand-over,
-# RESULTS.md).  The README's quick start trains it.
-#   torchtraj fit --config configs/manutec_r3_fast.yaml
-#   torchtraj evaluate --policy runs/manutec_r3_fast --testset data/cache/testsets/distance_groups
+# The fast Manutec r3 configuration: configs/manutec_r3.yaml with the paper's budget of 30
+# trajectories instead of 100 (the first 30 trajectories of the same run).  The README's quick
+# start trains it.  Five-seed figures on the report sets: RESULTS.md.
+#   torchtraj fit --config configs/manutec_r3_fast.yaml --seed_everything 0
+#   torchtraj evaluate --policy runs/manutec_r3_fast --testset data/cache/testsets/distance_groups_report
 seed_everything: 0
 run:
   run_dir: runs/manutec_r3_fast
@@ -14,12 +14,14 @@ solver:
   class_path: torchtraj.learning.HermiteSimpson
   init_args:
     intervals: 50
+    velocity_margin: 0.05     # training solves 5 % inside the velocity bounds (the evaluation's box is not)
 model:
   class_path: approximators.ExactGP
   init_args:
     lengthscale_lower: 0.5
     kernel: rbf
-    refit_every: 5
+    refit_every: 5            # hyperparameters optimised every 5th trajectory, block updates in between
+    hyper_points: 400         # ... on a seeded subset of 400 points; the posterior uses all of them
 handover: configs/handover/manutec_r3_paper.yaml
 strategies:
   - class_path: torchtraj.strategies.AdjointStrategy

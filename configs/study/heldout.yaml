@@ -1,7 +1,7 @@
 # The held-out, five-seed study (RESULTS.md, "Current results"): the recommended configuration and
-# the paper's ablations over seeds 0-4, every run evaluated on the selection sets (everything is
-# chosen on them) and on the report sets (drawn once with seeds 100 / 101, used for nothing but
-# the figures reported).  One run per cell goes to 100 trajectories; the policy after 30 (the
+# the paper's ablations over seeds 0-4, every run evaluated on the report sets (drawn once with
+# seeds 100 / 101, used for nothing but the figures reported; the choice was made on the
+# selection sets, configs/study/levers30.yaml).  One run per cell goes to 100 trajectories; the policy after 30 (the
 # paper's budget, configs/manutec_r3_fast.yaml) and after 100 (configs/manutec_r3.yaml) is
 # evaluated from the run's per-attempt approximators.
 #   torchtraj testset --config configs/testsets/distance_groups.yaml        (and previous_work,
@@ -22,20 +22,12 @@ scenarios:
 grid:   # in order of priority: a partly done study has the headline first
   - {scenarios: [full], approximators: [recommended], seeds: [0, 1, 2, 3, 4]}
 budgets: [30, 100]
-evaluations:
-  distance_groups:              # selection set, Sec. III-A: success d < 0.15, no box exit
-    testset: data/cache/testsets/distance_groups
-    n_plot: 0
-  previous_work_lqr_joints:     # selection set, Sec. III-C: reached 1e-3 with the run's LQR-PI hand-over, exit
-    testset: data/cache/testsets/previous_work   # measured on the joints (the state-norm exit fails every run)
-    handover: true
-    exit_distance: joints
-    n_plot: 0
-  distance_groups_report:       # report set (seed 100)
+evaluations:   # the report sets only (the selection-set figures at 30 come from configs/study/levers30.yaml)
+  distance_groups_report:       # report set (seed 100): success d < 0.15, no box exit
     testset: data/cache/testsets/distance_groups_report
     n_plot: 0
-  previous_work_report_lqr_joints:  # report set (seed 101), the same hand-over and exit rule
-    testset: data/cache/testsets/previous_work_report
+  previous_work_report_lqr_joints:  # report set (seed 101): reached 1e-3 with the LQR-PI hand-over, exit
+    testset: data/cache/testsets/previous_work_report   # measured on the joints
     handover: true
     exit_distance: joints
     n_plot: 0

@@ -12,7 +12,9 @@ scenarios:
   margin05_pchol: configs/scenarios/levers/margin05_pchol.yaml
 grid:
   - {scenarios: [margin05, base], approximators: [fast010], seeds: [0, 1, 2, 3, 4]}
-  - {scenarios: [margin05_hyper400, margin05_pchol], approximators: [fast010], seeds: [0, 1, 2, 3, 4]}
+  - {scenarios: [margin05_hyper400], approximators: [fast010], seeds: [0, 1, 2, 3, 4]}
+  # the pivoted-Cholesky filter: seed 0 only (24.7 % success; not continued)
+  - {scenarios: [margin05_pchol], approximators: [fast010], seeds: [0]}
 evaluations:
   distance_groups:              # selection set, Sec. III-A: success d < 0.15, no box exit
     testset: data/cache/testsets/distance_groups
