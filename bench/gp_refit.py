@@ -7,6 +7,7 @@ wall time, and its ratio to the yardstick.
 
     .venv/bin/python bench/gp_refit.py                 # N = 1500, 6 inputs, 3 outputs
     .venv/bin/python bench/gp_refit.py --n 1000 --repeats 3
+    .venv/bin/python bench/gp_refit.py --skip-full      # only the subset refit, the update and the filters
 
 Data: smooth saturated (bang-bang-like) controls of random states, like the Manutec r3 training
 sets.  A warm refit starts from hyperparameters fitted on the first ``N - 40`` points (as in the
@@ -52,6 +53,8 @@ def main() -> None:
     parser.add_argument("--hyper_points", type=int, default=400)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--skip-full", action="store_true",
+                        help="leave out the two refits on all N points (GPyTorch's and the dense objective's)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     n, new = args.n, 40
@@ -78,9 +81,10 @@ def main() -> None:
         print(f"{name:60s} {seconds * 1e3:9.1f} ms {seconds / unit:6.2f}x  {extra}")
 
     settings = {"lengthscale_lower": 0.5, "refit_every": 5}
-    for label, kwargs in (("gpytorch", {"mll": "gpytorch"}), ("dense", {"mll": "dense"}),
-                          (f"dense, hyperparameters on {args.hyper_points}",
-                           {"mll": "dense", "hyper_points": args.hyper_points})):
+    variants = [("gpytorch", {"mll": "gpytorch"}), ("dense", {"mll": "dense"})] if not args.skip_full else []
+    variants.append((f"dense, hyperparameters on {args.hyper_points}",
+                     {"mll": "dense", "hyper_points": args.hyper_points}))
+    for label, kwargs in variants:
         gp = ExactGP(**settings, **kwargs)
         gp.fit(x[: n - new], u[: n - new])  # the previous fit (cold)
         state = gp.state_dict()
