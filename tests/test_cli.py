@@ -114,3 +114,16 @@ def test_executor_is_chosen_with_class_path(tmp_path):
     cli = TorchTrajCLI(args=["testset", "--config", str(CONFIGS / "testsets" / "quickstart.yaml")],
                        instantiate_only=True)
     assert cli.config_init["testset"]["executor"] == "process"  # names stay accepted
+
+
+def test_the_run_seed_reaches_the_approximator_as_in_a_study_cell():
+    from torchtraj import experiment
+
+    fast = CONFIGS / "manutec_r3_fast.yaml"
+    for seed in (0, 3):
+        cli, _ = instantiate("--config", str(fast), "--seed_everything", str(seed))
+        assert cli.model.seed == seed
+        cell = experiment.load_fit_config([fast], seed=seed)
+        assert cell.approximator.seed == seed  # what a study cell of this seed builds
+    cli, _ = instantiate("--config", str(CONFIGS / "manutec_r3_mc_dropout.yaml"), "--seed_everything", "4")
+    assert cli.model.seed == 4

@@ -473,6 +473,12 @@ class TorchTrajCLI(LightningCLI):
     def instantiate_classes(self) -> None:
         # jsonargparse reports a settings class that refuses its values (a ConfigError from its own
         # checks) as a ValueError of the union type; raise the settings' own error
+        if self.subcommand == "fit":  # the run's seed reaches the approximator, as in a study cell
+            seed = self._get(self.config, "seed_everything", default=None)
+            model = self._get(self.config, "model", default=None)
+            init_args = getattr(model, "init_args", None)
+            if seed is not None and not isinstance(seed, bool) and init_args is not None and "seed" in init_args:
+                init_args.seed = int(seed)
         try:
             super().instantiate_classes()
         except (ValueError, TypeError) as exc:
