@@ -38,9 +38,12 @@ def data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     return x, u
 
 
-def best_of(fn, repeats: int) -> float:
+def best_of(fn, repeats: int, setup=None) -> float:
+    """Minimum (fewer than 3 repeats) or median wall time of ``fn()``; ``setup()`` runs before each, untimed."""
     times = []
     for _ in range(repeats):
+        if setup is not None:
+            setup()
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
@@ -89,12 +92,11 @@ def main() -> None:
         gp.fit(x[: n - new], u[: n - new])  # the previous fit (cold)
         state = gp.state_dict()
 
-        def warm_refit(gp=gp, state=state) -> None:
-            gp.load_state_dict(state)
+        def restore(gp=gp, state=state) -> None:
+            gp.load_state_dict(state)  # the previous fit (its factorisation is not timed)
             gp._since_refit = gp.refit_every  # force the hyperparameter optimisation
-            gp.fit(x, u)
 
-        t = best_of(warm_refit, args.repeats)
+        t = best_of(lambda gp=gp: gp.fit(x, u), args.repeats, restore)
         info = gp.last_refit
         line(f"warm refit, {label}", t, f"{info['evaluations']} likelihood evaluations on {info['hyper_points']}")
 
@@ -102,11 +104,7 @@ def main() -> None:
     gp.fit(x[: n - new], u[: n - new])
     state = gp.state_dict()
 
-    def update() -> None:
-        gp.load_state_dict(state)
-        gp.fit(x, u)
-
-    t = best_of(update, args.repeats)
+    t = best_of(lambda: gp.fit(x, u), args.repeats, lambda: gp.load_state_dict(state))
     line(f"update keeping hyperparameters (+{new} points)", t, gp._cache and "block update")
     gp.load_state_dict(state)
     for flt in (QRFilter(1e-9), PivotedCholeskyFilter(1e-9)):
