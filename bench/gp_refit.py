@@ -104,8 +104,10 @@ def main() -> None:
     gp.fit(x[: n - new], u[: n - new])
     state = gp.state_dict()
 
-    t = best_of(lambda: gp.fit(x, u), args.repeats, lambda: gp.load_state_dict(state))
-    line(f"update keeping hyperparameters (+{new} points)", t, gp._cache and "block update")
+    reports = []
+    t = best_of(lambda: reports.append(gp.fit(x, u)), args.repeats, lambda: gp.load_state_dict(state))
+    how = reports[-1].message.split("(")[1].split(",")[0]  # "block update" or "refactorised"
+    line(f"update keeping hyperparameters (+{new} points)", t, how)
     gp.load_state_dict(state)
     for flt in (QRFilter(1e-9), PivotedCholeskyFilter(1e-9)):
         t = best_of(lambda flt=flt: flt.select(x[: n - new], x[n - new:], kernel=gp), args.repeats)
