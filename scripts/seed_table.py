@@ -69,7 +69,7 @@ def render(table: dict, evaluations: list[str] | None, reference: str | None, bu
         rule = ("reached 1e-3 with the LQR-PI hand-over" if metric == "reached"
                 else "closest distance to the goal < 0.15 without leaving the state box")
         lines += [title, "", f"rate: `{metric}` per start ({rule})", "",
-                  "| scenario x approximator | per seed (%) | mean +- sd [95 % t-interval] | worst | "
+                  "| scenario x approximator | per seed (%) | mean +- sd [95 % t-interval, clipped to 0-100] | worst | "
                   "bootstrap over starts |", "|---|---|---|---|---|"]
         rates = {}
         for (scenario, approx), seeds in sorted(rows.items()):
@@ -83,7 +83,7 @@ def render(table: dict, evaluations: list[str] | None, reference: str | None, bu
                 boot = f"[{100 * lo:.1f}, {100 * hi:.1f}]"
             seeds_txt = ", ".join(f"{100 * r:.1f}" for r in per_seed.values())
             lines.append(f"| {scenario} x {approx} | {seeds_txt} (seeds {', '.join(map(str, per_seed))}) | "
-                         f"{s.fmt()} | {100 * s.min:.1f} | {boot} |")
+                         f"{s.fmt(bounds=(0.0, 1.0))} | {100 * s.min:.1f} | {boot} |")
         lines.append("")
         if reference:
             refs = [k for k in rates if k[0] == reference]

@@ -26,6 +26,7 @@ def test_summary_is_the_mean_sample_sd_and_t_interval():
     assert (s.lo, s.hi) == pytest.approx((0.9 - half, 0.9 + half))
     assert (s.min, s.max) == (0.8, 1.0)
     assert s.fmt().startswith("90.0 +- 7.9 [")
+    assert summarize([0.9, 1.0, 0.6]).fmt(bounds=(0.0, 1.0)).endswith(", 100.0]")  # a rate's interval clipped
     one = summarize([0.5])
     assert math.isnan(one.sd) and math.isnan(one.lo) and one.fmt() == "50.0 +- n/a"
 

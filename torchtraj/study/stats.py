@@ -37,13 +37,14 @@ class Summary:
     min: float
     max: float
 
-    def fmt(self, scale: float = 100.0, digits: int = 1) -> str:
-        """``"mean +- sd [lo, hi]"`` in percent by default."""
+    def fmt(self, scale: float = 100.0, digits: int = 1, bounds: tuple[float, float] | None = None) -> str:
+        """``"mean +- sd [lo, hi]"`` in percent by default; ``bounds`` clip the interval (a rate's [0, 1])."""
         f = f"{{:.{digits}f}}"
         sd = "n/a" if math.isnan(self.sd) else f.format(self.sd * scale)
         if math.isnan(self.lo):
             return f"{f.format(self.mean * scale)} +- {sd}"
-        return f"{f.format(self.mean * scale)} +- {sd} [{f.format(self.lo * scale)}, {f.format(self.hi * scale)}]"
+        lo, hi = (self.lo, self.hi) if bounds is None else (max(self.lo, bounds[0]), min(self.hi, bounds[1]))
+        return f"{f.format(self.mean * scale)} +- {sd} [{f.format(lo * scale)}, {f.format(hi * scale)}]"
 
 
 def _values(values: Sequence[float], name: str = "values") -> np.ndarray:
