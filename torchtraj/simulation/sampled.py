@@ -37,7 +37,16 @@ import torch
 from torchtraj.box import Box
 from torchtraj.errors import ConfigError, NonFiniteError, ShapeError
 from torchtraj.simulation.policies import Policy
-from torchtraj.simulation.simulator import EVENTS, HORIZON, LEFT_BOX, NON_FINITE, POLICY_FAIL, REACHED
+from torchtraj.simulation.simulator import (
+    EVENTS,
+    HORIZON,
+    LEFT_BOX,
+    NON_FINITE,
+    POLICY_FAIL,
+    REACHED,
+    final_times,
+    goal_vector,
+)
 from torchtraj.validation import as_tensor, check_finite
 
 __all__ = ["Disturbance", "SampledResult", "simulate_sampled", "validate_sampled_settings"]
@@ -284,21 +293,11 @@ def simulate_sampled(
     delays = checked["delay"].to(x0.device)
     noise = checked["noise_std"].to(**kw)
     n_x, n_u, n_aux = plant.n_x, plant.n_u, policy.n_aux
-    t_end = as_tensor(t_final, "t_final", **kw).reshape(-1)
-    if t_end.numel() not in (1, B):
-        raise ShapeError(f"t_final: expected a float or shape ({B},), got {t_end.numel()} values")
-    t_end = t_end.expand(B).clone()
-    check_finite(t_end, "t_final")
-    if bool((t_end < 0).any()):
-        raise ConfigError("t_final must be non-negative")
+    t_end = final_times(t_final, B, kw)
     if record_every is not None and (isinstance(record_every, bool) or not isinstance(record_every, int)
                                      or record_every < 1):
         raise ConfigError(f"record_every must be a positive integer or None, got {record_every!r}")
-    if goal is not None:
-        goal = as_tensor(goal, "goal", **kw).reshape(-1)
-        if goal.shape != (n_x,):
-            raise ShapeError(f"goal: expected shape ({n_x},), got {tuple(goal.shape)}")
-        check_finite(goal, "goal")
+    goal = goal_vector(goal, n_x, kw)
     if u_initial is not None:
         u_initial = _rows(u_initial, B, n_u, "u_initial", kw, nonnegative=False)
     box = (state_box if state_box is not None else plant.state_box).widened(box_widening) if check_box else None

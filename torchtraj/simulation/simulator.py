@@ -518,6 +518,29 @@ def _advance(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, control: _StepC
     return end_code
 
 
+def final_times(t_final, B: int, kw: dict) -> torch.Tensor:
+    """``t_final`` (a float or ``(B,)`` values) as a ``(B,)`` tensor of finite, non-negative end times."""
+    t_end = as_tensor(t_final, "t_final", **kw).reshape(-1)
+    if t_end.numel() not in (1, B):
+        raise ShapeError(f"t_final: expected a float or shape ({B},), got {t_end.numel()} values")
+    t_end = t_end.expand(B).clone()
+    check_finite(t_end, "t_final")
+    if bool((t_end < 0).any()):
+        raise ConfigError("t_final must be non-negative")
+    return t_end
+
+
+def goal_vector(goal, n_x: int, kw: dict) -> torch.Tensor | None:
+    """The goal as a finite ``(n_x,)`` tensor (``None`` stays ``None``)."""
+    if goal is None:
+        return None
+    goal = as_tensor(goal, "goal", **kw).reshape(-1)
+    if goal.shape != (n_x,):
+        raise ShapeError(f"goal: expected shape ({n_x},), got {tuple(goal.shape)}")
+    check_finite(goal, "goal")
+    return goal
+
+
 def simulate(
     system,
     policy: Policy,
@@ -574,20 +597,10 @@ def simulate(
         raise ShapeError(f"policy gives {policy.n_u} controls but {system.name} takes {system.n_u}")
     kw = {"dtype": x0.dtype, "device": x0.device}
     B, n_x, n_u, n_aux = x0.shape[0], system.n_x, system.n_u, policy.n_aux
-    t_end = as_tensor(t_final, "t_final", **kw).reshape(-1)
-    if t_end.numel() not in (1, B):
-        raise ShapeError(f"t_final: expected a float or shape ({B},), got {t_end.numel()} values")
-    t_end = t_end.expand(B).clone()
-    check_finite(t_end, "t_final")
-    if bool((t_end < 0).any()):
-        raise ConfigError("t_final must be non-negative")
+    t_end = final_times(t_final, B, kw)
     grid = _grid(t_eval, t_end, kw)
     box = (state_box if state_box is not None else system.state_box).widened(box_widening) if check_box else None
-    if goal is not None:
-        goal = as_tensor(goal, "goal", **kw).reshape(-1)
-        if goal.shape != (n_x,):
-            raise ShapeError(f"goal: expected shape ({n_x},), got {tuple(goal.shape)}")
-        check_finite(goal, "goal")
+    goal = goal_vector(goal, n_x, kw)
     with_cost = running_cost is not None
     n_y = n_x + n_aux + int(with_cost)
     err_mask = torch.ones(n_y, dtype=torch.bool, device=x0.device)
