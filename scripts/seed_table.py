@@ -1,7 +1,7 @@
 """Tables over seeds of a study directory, with their statistics (RESULTS.md's "Current results").
 
     .venv/bin/python scripts/seed_table.py results/heldout
-    .venv/bin/python scripts/seed_table.py results/heldout results/ablations30 --reference full \\
+    .venv/bin/python scripts/seed_table.py results/heldout results/ablations30 --reference full --allow-mixed \\
         --evaluations distance_groups_report previous_work_report_lqr --budget 30 --out table.md
 
 For every evaluation (and budget) the table has one row per scenario x approximator: the rate per
@@ -9,7 +9,9 @@ seed, mean +- sd [95 % t-interval over seeds], the worst seed, and a bootstrap i
 test set's starts.  Rates: ``success`` without a hand-over, ``reached`` (1e-3) with one.  With
 ``--reference`` every other row is compared with that scenario by Welch's t-test (difference,
 degrees of freedom, p, Holm-adjusted p over the comparisons of one table, and the smallest
-difference the seeds could have detected).
+difference the seeds could have detected).  Cells whose runs were started from different source
+commits (``run.json``'s ``provenance``) are refused unless ``--allow-mixed``; the commits are listed
+under the tables.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import csv
 import json
 import re
 import sys
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -109,22 +111,36 @@ def main() -> None:
     parser.add_argument("--evaluations", nargs="*", default=None)
     parser.add_argument("--reference", default=None, help="scenario every other row is compared with")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--allow-mixed", action="store_true",
+                        help="tabulate cells whose runs were started from different source commits")
     args = parser.parse_args()
     for study in args.studies:
         if not study.is_dir():
             parser.error(f"{study} does not exist or is not a directory")
+    commits = run_commits(args.studies)
+    if len(set(commits.values())) > 1 and not args.allow_mixed:
+        listing = "; ".join(f"{c}: {n}" for c, n in sorted(Counter(commits.values()).items()))
+        parser.error(f"the cells' runs come from {len(set(commits.values()))} source commits ({listing}); "
+                     "rerun them at one commit or pass --allow-mixed (and say so beside the table)")
     text = render(collect(args.studies, args.budget), args.evaluations, args.reference, args.budget)
+    counts = Counter(commits.values())
+    text += (f"\n{len(commits)} cells; runs started at commit(s): "
+             + ", ".join(f"{c} ({n})" for c, n in sorted(counts.items())) + "\n")
     if args.out:
         args.out.write_text(text + "\n")
     print(text)
-    cells = {p.name for s in args.studies for p in s.iterdir() if CELL.match(p.name)}
-    commits = set()
-    for s in args.studies:
-        for p in s.iterdir():
-            run_json = p / "run" / "run.json"
-            if run_json.exists():
-                commits.add(json.loads(run_json.read_text()).get("commit", "unrecorded"))
-    print(f"\n{len(cells)} cells; commits: {', '.join(sorted(commits)) or 'unrecorded'}")
+
+
+def run_commits(study_dirs: list[Path]) -> dict[str, str]:
+    """``{cell: commit}`` from each cell's ``run/run.json`` (``provenance.commit``; "unrecorded" before it)."""
+    out = {}
+    for study in study_dirs:
+        for cell in study.iterdir():
+            run_json = cell / "run" / "run.json"
+            if CELL.match(cell.name) and run_json.exists():
+                info = json.loads(run_json.read_text())
+                out[f"{study.name}/{cell.name}"] = (info.get("provenance") or {}).get("commit") or "unrecorded"
+    return out
 
 
 if __name__ == "__main__":

@@ -91,4 +91,14 @@ def test_seed_table_reads_a_study_and_compares_with_the_reference(tmp_path):
     assert "| noAdj x gp | 25.0, 25.0, 25.0 (seeds 0, 1, 2) | 25.0 +- 0.0 [25.0, 25.0] | 25.0 |" in out
     assert "rate: `reached` per start (reached 1e-3 with the LQR-PI hand-over)" in out
     assert "| noAdj x gp | -58.3 |" in out  # the difference in the distance-group table
-    assert "6 cells" in out
+    assert "0 cells; runs started at commit(s): " in out  # no run.json here
+    # runs started from different commits are refused unless allowed
+    for seed, commit in ((0, "aaa"), (1, "bbb")):
+        run = tmp_path / f"full__gp__seed{seed}" / "run"
+        run.mkdir()
+        (run / "run.json").write_text(json.dumps({"provenance": {"commit": commit}}))
+    cmd = [sys.executable, str(ROOT / "scripts" / "seed_table.py"), str(tmp_path), "--budget", "30"]
+    refused = subprocess.run(cmd, capture_output=True, text=True)
+    assert refused.returncode == 2 and "come from 2 source commits" in refused.stderr
+    allowed = subprocess.run([*cmd, "--allow-mixed"], capture_output=True, text=True, check=True).stdout
+    assert "2 cells; runs started at commit(s): aaa (1), bbb (1)" in allowed
