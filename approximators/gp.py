@@ -363,10 +363,10 @@ class ExactGP(Approximator):
                         iters: int) -> tuple[dict[str, Any], int, int]:
         """Hyperparameters by the plain-torch objective (:mod:`approximators.gp_mll`), from ``initial``
         (a GPyTorch state dict) or the defaults; returns ``({"loss", "state"}, iterations, evaluations)``."""
-        start_state = self._build(xn, un, initial).state_dict()
+        start = self._build(xn, un, initial)
+        start_state = start.state_dict()
         raw = gp_mll.raw_from_state(start_state)
-        bounds = gp_mll.bounds_of(self._build(xn[:1], un[:1], None),
-                                  None if self.lengthscale_prior is None else tuple(self.lengthscale_prior))
+        bounds = gp_mll.bounds_of(start, None if self.lengthscale_prior is None else tuple(self.lengthscale_prior))
         y = un.T.contiguous()
         best: dict[str, Any] = {"loss": math.inf, "state": None}
         count = [0]

@@ -16,7 +16,6 @@ bookkeeping) / solving, which the recommended run should bring to at most 1.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import tempfile
@@ -25,20 +24,16 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/approximators.py shadows the package
 
-STAGES = {"solving": "solve_time", "fitting": "fit_time", "strategies": "strategy_time",
-          "bookkeeping": "bookkeeping_time"}
+from loop import STAGES, stage_split  # noqa: E402  (bench/loop.py: the stage split of a run's log.csv)
 
 
-def read_log(run_dir: Path) -> list[dict]:
-    with open(run_dir / "log.csv") as fh:
-        return list(csv.DictReader(fh))
-
-
-def stage_table(rows: list[dict]) -> dict[str, float]:
-    totals = {stage: sum(float(r.get(col) or 0.0) for r in rows) for stage, col in STAGES.items()}
+def stage_table(run_dir: Path) -> dict[str, float]:
+    """Print and return the stage totals of a run's ``log.csv``."""
+    split = stage_split(run_dir)
+    totals = {stage: split[stage] for stage in STAGES}
     total = sum(totals.values())
-    print(f"{len(rows)} attempts, {sum(int(r['success']) for r in rows)} successful, "
-          f"{rows[-1]['n_train'] if rows else 0} training points at the end")
+    print(f"{split['iterations']} attempts, {split['successes']} successful, "
+          f"{split['training points']} training points at the end")
     print(f"{'stage':<14}{'seconds':>10}{'share':>8}")
     for stage, seconds in totals.items():
         print(f"{stage:<14}{seconds:>10.2f}{seconds / max(total, 1e-12):>8.1%}")
@@ -119,7 +114,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if args.from_run is not None:
-        totals = stage_table(read_log(args.from_run))
+        totals = stage_table(args.from_run)
     else:
         from torchtraj.cli import TorchTrajCLI
 
@@ -135,10 +130,9 @@ def main() -> None:
                                "--run.progress", "false", "--run.logger", "none",
                                "--seed_everything", str(args.seed), *overrides])
             wall = time.perf_counter() - start
-            rows = read_log(run_dir)
-        print(f"config {args.config} {' '.join(args.set)}, seed {args.seed}; load before: "
-              f"{os.getloadavg()[0]:.1f}")
-        totals = stage_table(rows)
+            print(f"config {args.config} {' '.join(args.set)}, seed {args.seed}; load before: "
+                  f"{os.getloadavg()[0]:.1f}")
+            totals = stage_table(run_dir)
         print(f"wall time {wall:.1f} s (start-up, NLP build and the final save included)")
         probe.report()
     other = totals["fitting"] + totals["strategies"] + totals["bookkeeping"]

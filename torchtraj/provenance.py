@@ -7,13 +7,12 @@ built from many runs can refuse to mix code versions (``scripts/seed_table.py``)
 from __future__ import annotations
 
 import os
-import platform
 import subprocess
 from importlib import metadata
 from pathlib import Path
 
-#: the distributions whose versions a run records
-LIBRARIES = ("torch", "gpytorch", "linear_operator", "lightning", "casadi", "numpy", "scipy")
+#: the distributions whose versions a run records beyond a trajectory store's (torchtraj, casadi, numpy, torch)
+LIBRARIES = ("gpytorch", "linear_operator", "lightning", "scipy")
 
 
 def git_commit(path: str | os.PathLike | None = None) -> str | None:
@@ -32,16 +31,16 @@ def git_commit(path: str | os.PathLike | None = None) -> str | None:
 
 
 def versions() -> dict[str, str | None]:
-    """Installed versions of torchtraj, :data:`LIBRARIES` (``None`` where not installed) and Python."""
-    from torchtraj.version import __version__
+    """A trajectory store's versions (:func:`torchtraj.ocp.store.library_versions`: torchtraj, casadi,
+    numpy, torch, Python) and those of :data:`LIBRARIES` (``None`` where not installed)."""
+    from torchtraj.ocp.store import library_versions
 
-    out: dict[str, str | None] = {"torchtraj": __version__}
+    out: dict[str, str | None] = dict(library_versions())
     for name in LIBRARIES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = None
-    out["python"] = platform.python_version()
     return out
 
 
