@@ -23,7 +23,7 @@ QUIET = ["--run.progress", "false", "--run.logger", "none"]
 MANUTEC_FITS = ["manutec_r3.yaml", "manutec_r3_gp.yaml", "manutec_r3_mc_dropout.yaml", "manutec_r3_ensemble.yaml",
                 "manutec_r3_gp_incremental.yaml", "manutec_r3_0_1_0.yaml", "manutec_r3_fast_0_1_0.yaml"]
 #: the five-seed studies of the held-out protocol, each run cut to a tiny size on tiny test sets
-SEEDED_STUDIES = ["heldout.yaml", "levers30.yaml", "ablations30.yaml"]
+SEEDED_STUDIES = ["heldout.yaml", "levers30.yaml", "ablations30.yaml", "levers30r.yaml"]
 SCENARIOS = sorted(p.relative_to(CONFIGS / "scenarios").as_posix() for p in (CONFIGS / "scenarios").rglob("*.yaml"))
 
 COVERED = {
@@ -50,6 +50,7 @@ COVERED = {
     "study/learning_curves_report.yaml": "test_learning_curve_study_and_report_run (slow)",
     **{f"study/{name}": f"test_seeded_study_runs[{name}] (slow)" for name in SEEDED_STUDIES},
     "handover/manutec_r3_paper.yaml": "test_manutec_fit_runs (slow; every Manutec fit config names it)",
+    "handover/manutec_r3_fast_integral.yaml": "test_lqr.py::test_the_fast_integral_handover_reaches_the_goal_sooner_...",
 }
 
 

@@ -212,3 +212,24 @@ def test_declared_indices_are_checked_naming_the_system():
     with pytest.raises(ConfigError, match=r"^Overlapping: velocity_indices \(0,\) must pair one-to-one"):
         design_lqr_pi(Overlapping())
 
+
+
+def test_the_fast_integral_handover_reaches_the_goal_sooner_than_the_papers():
+    """configs/handover/manutec_r3_fast_integral.yaml: slowest pole near -1.12 1/s (paper: -0.35); from
+    the same states at rest 0.14 from the goal in the joints (inside c_in) it reaches 1e-3 sooner from
+    every one, and the slowest start in at most 60 % of the paper's time (about 4 s against 7.8 s)."""
+    configs = Path(__file__).resolve().parents[1] / "configs" / "handover"
+    system = ManutecR3()
+    offsets = np.random.default_rng(0).normal(size=(6, 3))
+    x0 = np.tile(system.x_goal, (6, 1))
+    x0[:, :3] += 0.14 * offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
+    found = {}
+    for name in ("manutec_r3_paper", "manutec_r3_fast_integral"):
+        settings = Handover.from_dict(configs / f"{name}.yaml")
+        pi = design_lqr_pi(system, Q_x=settings.Q_x, Q_u=settings.Q_u, Q_i=settings.Q_i)
+        res = simulate(system, pi, torch.tensor(x0), 20.0, goal=system.x_goal, reach_tol=1e-3)
+        assert res.event == ["reached_goal"] * 6
+        found[name] = (pi.design.slowest_pole, res.event_time.numpy())
+    (slow_paper, t_paper), (slow_fast, t_fast) = found["manutec_r3_paper"], found["manutec_r3_fast_integral"]
+    assert slow_paper == pytest.approx(-0.3535, abs=5e-3) and slow_fast == pytest.approx(-1.116, abs=5e-3)
+    assert np.all(t_fast < t_paper) and t_fast.max() < 0.6 * t_paper.max()

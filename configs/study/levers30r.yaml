@@ -1,0 +1,34 @@
+# Levers at the paper's budget of 30 trajectories on the recommended configuration, seeds 0-4, on the
+# selection sets only (the report sets choose nothing): velocity margins 10 % and 20 %, 80 points per
+# trajectory, the Latin-hypercube baseline at equal budget, and, on the same runs, the paper's
+# hand-over against one with a faster integral action (configs/handover/manutec_r3_fast_integral.yaml).
+#   torchtraj study --config configs/study/levers30r.yaml      (resumable)
+#   .venv/bin/python scripts/seed_table.py results/levers30r --reference base
+out: results/levers30r
+base_configs:
+  fast: configs/manutec_r3_fast.yaml
+scenarios:
+  base: configs/scenarios/levers30r/base.yaml
+  margin10: configs/scenarios/levers30r/margin10.yaml
+  margin20: configs/scenarios/levers30r/margin20.yaml
+  points80: configs/scenarios/levers30r/points80.yaml
+  latin_hypercube: configs/scenarios/levers30r/latin_hypercube.yaml
+grid:
+  - {scenarios: [base, margin10], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
+  - {scenarios: [points80, latin_hypercube, margin20], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
+evaluations:
+  distance_groups:              # selection set, Sec. III-A: success d < 0.15, no box exit
+    testset: data/cache/testsets/distance_groups
+    n_plot: 0
+  previous_work_lqr_joints:     # selection set, Sec. III-C: reached 1e-3 with the run's (the paper's)
+    testset: data/cache/testsets/previous_work   # LQR-PI hand-over, exit measured on the joints
+    handover: true
+    exit_distance: joints
+    n_plot: 0
+  previous_work_fast_integral:  # the same with the faster integral action (Q_i ten times the paper's)
+    testset: data/cache/testsets/previous_work
+    handover: true
+    handover_settings: configs/handover/manutec_r3_fast_integral.yaml
+    n_plot: 0
+executor: process
+workers: 2
