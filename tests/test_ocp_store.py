@@ -2,11 +2,15 @@
 
 import dataclasses
 import json
+import os
 
 import numpy as np
 import pytest
 
+import torchtraj.ocp.store as store_module
+from tests.test_integrity_settings import snapshot
 from torchtraj.errors import ConfigError, StoreError
+from torchtraj.evaluation.testset import load_testset
 from torchtraj.ocp import DirectCollocation
 from torchtraj.ocp.store import MANIFEST, TrajectoryStore
 from torchtraj.systems import DoubleIntegrator
@@ -122,3 +126,46 @@ def test_control_spaced_samples_cluster_at_a_control_switch():
     np.testing.assert_allclose(uniform, np.linspace(0, 1, 41))
     with pytest.raises(ConfigError):
         traj.sample(41, spacing="switches")
+
+
+# --- a store opened for reading (issue 30, item 5) -------------------------------------------
+def _refuse_writes(*args, **kwargs):
+    raise AssertionError("a store opened for reading was written")
+
+
+@pytest.fixture
+def read_only_testset(tmp_path, monkeypatch, trajs):
+    """A two-trajectory store whose manifest lost one entry (a kill between the renames), on a
+    read-only folder (chmod; root ignores it, so every write function of the store raises too)."""
+    root = tmp_path / "set"
+    store = TrajectoryStore(root)
+    for key, traj in zip(("a", "b"), trajs[:2]):
+        store.write(key, traj, meta={"group": "d0.1", "distance": 0.1})
+    manifest = json.loads((root / MANIFEST).read_text())
+    del manifest["entries"]["b"]
+    (root / MANIFEST).write_text(json.dumps(manifest))
+    before = snapshot(root)
+    monkeypatch.setattr(store_module, "atomic_write_bytes", _refuse_writes)
+    monkeypatch.setattr(store_module, "atomic_write_many", _refuse_writes)
+    root.chmod(0o555)
+    yield root, before
+    root.chmod(0o755)
+
+
+def test_a_read_only_store_is_read_without_a_repair(read_only_testset):
+    root, before = read_only_testset
+    if os.geteuid() != 0:  # chmod binds everyone but root
+        assert not os.access(root, os.W_OK)
+    cases = load_testset(root)
+    assert [c.key for c in cases] == ["a", "b"] and {c.group for c in cases} == {"d0.1"}
+    store = TrajectoryStore(root, read_only=True)
+    assert store.keys() == ["a", "b"]  # the lost entry is rebuilt in memory, exactly, and not written
+    with pytest.raises(StoreError, match="opened for reading only; cannot write 'c'"):
+        store.write("c", store.read("a"))
+    assert snapshot(root) == before
+
+
+def test_reading_a_folder_that_is_no_store_creates_nothing(tmp_path):
+    with pytest.raises(StoreError, match=r"not a trajectory store \(no manifest.json\); it is opened for reading"):
+        TrajectoryStore(tmp_path / "none", read_only=True)
+    assert not (tmp_path / "none").exists()

@@ -40,7 +40,7 @@ def load_testset(testset) -> list[ReferenceCase]:
         if not (root / MANIFEST).is_file():
             raise StoreError(f"{root}: not a trajectory store (no {MANIFEST}); generate it with "
                              "`torchtraj testset` first")
-        testset = TrajectoryStore(root)
+        testset = TrajectoryStore(root, read_only=True)  # read, never repaired (a read-only disk)
     if hasattr(testset, "load_all") and hasattr(testset, "keys"):
         store = testset
         items = []

@@ -14,7 +14,9 @@ without its manifest entry; opening the store rebuilds that entry exactly from t
 Everything else that does not match (an entry without its file, a file that is damaged or
 carries no digest, a missing manifest next to trajectory files) is refused with a
 :class:`StoreError`.  One process writes a store at a time (callers hold a
-:class:`~torchtraj.dirlock.DirectoryLock`).
+:class:`~torchtraj.dirlock.DirectoryLock`).  A store opened with ``read_only=True`` (the
+evaluation's test sets) is never written: neither created nor repaired (a rebuilt entry stays
+in memory), so a test set on a read-only disk or shared folder is read as it is.
 """
 
 from __future__ import annotations
@@ -112,13 +114,19 @@ class TrajectoryStore:
 
     ``provenance`` (system, problem, settings, seed, ...) is recorded when the store is
     created; reopening with a different one raises :class:`StoreError` (library
-    versions may differ).  ``keys()`` are sorted.
+    versions may differ).  ``keys()`` are sorted.  ``read_only``: open an existing store for
+    reading only (:class:`StoreError` if there is none); nothing is created or repaired, and
+    :meth:`write` is refused.
     """
 
-    def __init__(self, root: str | Path, provenance: dict | None = None):
+    def __init__(self, root: str | Path, provenance: dict | None = None, *, read_only: bool = False):
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
+        self.read_only = bool(read_only)
         self.manifest_path = self.root / MANIFEST
+        if self.read_only and not self.manifest_path.is_file():
+            raise StoreError(f"{self.root}: not a trajectory store (no {MANIFEST}); it is opened for reading, "
+                             "so nothing is created there")
+        self.root.mkdir(parents=True, exist_ok=True)
         if self.manifest_path.exists():
             self._manifest = self._read_manifest()
             self._check_provenance(provenance)
@@ -184,7 +192,8 @@ class TrajectoryStore:
         if repaired:
             entries.update(repaired)
             self._manifest["entries"] = dict(sorted(entries.items()))
-            self._write_manifest()
+            if not self.read_only:  # opened for reading: the rebuilt entries are used, not written
+                self._write_manifest()
 
     def verify(self) -> None:
         """Read every stored trajectory and check it against its checksum (:class:`StoreError` if not)."""
@@ -217,6 +226,8 @@ class TrajectoryStore:
 
     def write(self, key: str, traj: Trajectory, meta: dict | None = None) -> Path:
         """Store ``traj`` under ``key`` (atomically, replacing an older one); returns the file."""
+        if self.read_only:
+            raise StoreError(f"{self.root}: the store was opened for reading only; cannot write {key!r}")
         path = self.path(key)
         meta = json.loads(json.dumps(dict(meta or {})))  # plain JSON data, as read back
         data = encode(traj, meta)
