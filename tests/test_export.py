@@ -400,29 +400,33 @@ def test_the_onnx_export_agrees_within_its_stated_tolerance(policies, tmp_path):
         export_onnx(policies["gp"], tmp_path / "gp.onnx")
 
 
-def test_the_exported_law_in_closed_loop_gives_the_library_s_per_start_outcomes(run, tmp_path):
+def test_the_exported_law_in_closed_loop_gives_the_library_s_per_start_outcomes(run, exported, tmp_path):
     # the evaluation's closed loop (dopri5, hand-over, box and goal events) from distance-group-like
     # starts, once with the library's mean and once with the exported file's
+    from torchtraj.export_check import closed_loop_agreement
     from torchtraj.ocp.testsets import sample_starts
-    from torchtraj.simulation import LearnedPolicy, simulate
 
     policy = torchtraj.load_policy(run)
-    law = load_exported(policy.export(tmp_path / "p.pt2"))
-
-    class Exported:  # the file's law where the simulator expects an approximator
-        def predict_mean(self, x):
-            return law(x)
-
-    problem, system = policy.problem, policy.system
+    problem = policy.problem
     distances = np.repeat([0.05, 0.1, 0.15, 0.2, 0.25, 0.3], 5)
     x0 = torch.as_tensor(sample_starts(problem.x_start, distances, problem.state_box, np.random.default_rng(0)))
-    goal = torch.as_tensor(problem.x_goal)
-    exported_loop = policy.handover.build(system, LearnedPolicy(Exported(), problem.control_box), problem.x_goal,
-                                          problem.u_goal)
-    results = [simulate(system, loop, x0, 10.0, goal=goal) for loop in (policy.closed_loop(handover=True),
-                                                                        exported_loop)]
-    library, exported = results
-    assert library.event == exported.event and len(set(library.event)) >= 1
-    torch.testing.assert_close(exported.x_final, library.x_final, rtol=0, atol=1e-9)
-    torch.testing.assert_close(exported.switch_time, library.switch_time, rtol=0, atol=1e-9, equal_nan=True)
-    torch.testing.assert_close(exported.event_time, library.event_time, rtol=0, atol=1e-9)
+    agreement = closed_loop_agreement(policy, policy.export(tmp_path / "p.pt2"), x0)
+    assert agreement.same_events and len(agreement.library_events) == 30
+    assert agreement.max_final_difference <= 1e-9 and agreement.max_time_difference <= 1e-9
+    # a law that differs is caught: another policy of the same system (the module's MC-dropout
+    # fit) flown in the file's place ends elsewhere
+    other = closed_loop_agreement(policy, exported["mc_dropout"], x0, handover=False)
+    assert other.max_final_difference > 1e-3
+
+
+def test_the_closed_loop_script_flies_the_starts_of_a_store(run, capsys):
+    # scripts/exported_closed_loop.py on the run's own trajectory store (a test set of two starts)
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "exported_closed_loop.py"
+    spec = importlib.util.spec_from_file_location("exported_closed_loop", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["--policy", str(run), "--testset", str(run / "trajectories")]) == 0
+    assert "same event from 2 of 2" in capsys.readouterr().out
+    assert script.main(["--policy", str(run), "--testset", str(run / "trajectories"), "--tol", "-1"]) == 1
