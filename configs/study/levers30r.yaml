@@ -13,9 +13,9 @@ scenarios:
   margin20: configs/scenarios/levers30r/margin20.yaml
   points80: configs/scenarios/levers30r/points80.yaml
   latin_hypercube: configs/scenarios/levers30r/latin_hypercube.yaml
-grid:
+grid:   # in order of priority: a partly done study has the comparison with the base first
   - {scenarios: [base, margin10], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
-  - {scenarios: [points80, latin_hypercube, margin20], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
+  - {scenarios: [latin_hypercube, points80, margin20], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
 evaluations:
   distance_groups:              # selection set, Sec. III-A: success d < 0.15, no box exit
     testset: data/cache/testsets/distance_groups
