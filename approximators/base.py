@@ -145,6 +145,11 @@ class Approximator(ABC):
     def _move(self, device: torch.device) -> None:  # noqa: B027 - optional hook
         """Move backend tensors/modules to ``device``."""
 
+    def check_environment(self) -> None:  # noqa: B027 - optional hook
+        """Raise :class:`ConfigError` if this machine cannot train the approximator as configured
+        (e.g. an accelerator it lacks).  ``fit`` calls it before the run directory is touched; the
+        constructor does not check it, so that a run trained elsewhere still loads here."""
+
     def _default_filter(self) -> DataFilter:
         """Filter used by :meth:`add_data` when neither the call nor the constructor names one."""
         return KeepAll()

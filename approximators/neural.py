@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import torch
@@ -12,6 +13,25 @@ from approximators.filters import DataFilter
 from approximators.lightning_module import MLPRegression, fit_regression
 from approximators.network import ACTIVATIONS, MLPNetwork
 from torchtraj.errors import ConfigError
+
+#: Lightning's accelerator names besides those of its registry
+_ACCELERATOR_ALIASES = {"auto": (), "gpu": ("cuda", "mps")}
+
+
+def accelerator_names() -> set[str]:
+    """The ``accelerator`` values Lightning takes (``auto``, ``cpu``, ``gpu``, ``cuda``, ``mps``, ...)."""
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+
+    return set(AcceleratorRegistry.available_accelerators()) | set(_ACCELERATOR_ALIASES)
+
+
+def accelerator_available(name: str) -> bool:
+    """Whether accelerator ``name`` can train here (``gpu``: CUDA or MPS; ``auto``: always)."""
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+
+    if name == "auto":
+        return True
+    return any(AcceleratorRegistry[n]["accelerator"].is_available() for n in _ACCELERATOR_ALIASES.get(name, (name,)))
 
 
 class NeuralApproximator(Approximator):
@@ -60,6 +80,12 @@ class NeuralApproximator(Approximator):
             raise ConfigError(f"{type(self).__name__}: dropout must lie in [0, 1), got {dropout}")
         if not lr > 0 or weight_decay < 0 or int(patience) < 0:
             raise ConfigError(f"{type(self).__name__}: need lr > 0, weight_decay >= 0, patience >= 0")
+        if isinstance(val_fraction, bool) or not isinstance(val_fraction, numbers.Real) \
+                or not 0.0 <= float(val_fraction) < 1.0:  # 1: no training data left (found at the first fit)
+            raise ConfigError(f"{type(self).__name__}: val_fraction must lie in [0, 1), got {val_fraction!r}")
+        if str(accelerator) not in accelerator_names():
+            raise ConfigError(f"{type(self).__name__}: accelerator must be one of {sorted(accelerator_names())}, "
+                              f"got {accelerator!r}")
         self.width, self.depth, self.activation = int(width), int(depth), str(activation)
         self._dropout, self._members = float(dropout), int(members)
         self.lr, self.weight_decay = float(lr), float(weight_decay)
@@ -70,6 +96,12 @@ class NeuralApproximator(Approximator):
             raise ConfigError(f"{type(self).__name__}: num_threads must be >= 0, got {num_threads}")
         self.num_threads = int(num_threads)
         self._net: MLPNetwork | None = None
+
+    def check_environment(self) -> None:
+        """The accelerator named must exist on this machine (``auto`` always does: the data's device)."""
+        if not accelerator_available(self.accelerator):
+            raise ConfigError(f"{type(self).__name__}: accelerator {self.accelerator!r} is not available on this "
+                              "machine; use 'auto' (the data's device) or 'cpu'")
 
     def _common_args(self) -> dict[str, Any]:
         return {

@@ -104,7 +104,11 @@ def fit(
     if run_dir is None or not str(run_dir).strip():
         raise ConfigError(f"run_dir must name a directory, got {run_dir!r} (an empty path is the working directory)")
     system = as_system(system)
-    loop = LearningLoop(system, approximator, list(strategies), run_dir, problem=resolve_problem(system, problem),
+    problem = resolve_problem(system, problem)
+    # what only the machine or the disk can tell, checked before the run directory is touched too
+    approximator.check_environment()
+    validation = _checked_validation(validation, system, problem)
+    loop = LearningLoop(system, approximator, list(strategies), run_dir, problem=problem,
                         solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                         points_per_trajectory=points_per_trajectory, max_failures=max_failures,
                         simulation=simulation, progress=progress, logger=logger,
@@ -113,6 +117,25 @@ def fit(
     if config_text is not None:
         loop.run_files = {"config.yaml": config_text.encode()}
     return loop.run()
+
+
+def _checked_validation(validation: ValidationSettings | dict | None, system: ControlSystem,
+                        problem: PointToPointProblem) -> ValidationSettings | None:
+    """The validation settings with their test set read now (for reading only; the run uses these
+    cases): a missing or damaged test set, or one of another system or goal, stops the fit before
+    anything is written, not at the first validation."""
+    from torchtraj.errors import StoreError
+    from torchtraj.evaluation.match import check_testset_matches
+
+    validation = ValidationSettings.from_dict(validation)
+    if validation is None:
+        return None
+    try:
+        cases = validation.cases()
+    except StoreError as exc:
+        raise ConfigError(f"validation.testset: {exc}") from exc
+    check_testset_matches(validation.testset, cases, system, problem, policy="this run (validation.testset)")
+    return validation
 
 
 def make_testset(

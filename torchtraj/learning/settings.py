@@ -11,6 +11,7 @@ from torchtraj.errors import ConfigError
 from torchtraj.learning.context import StrategySimulation
 from torchtraj.ocp import DirectCollocation
 from torchtraj.ocp.collocation import MAX_INTERVALS
+from torchtraj.ocp.ipopt import check_ipopt_options
 from torchtraj.problem import PointToPointProblem
 from torchtraj.systems import ControlSystem
 
@@ -27,7 +28,8 @@ class Transcription:
     def __init__(self, intervals: int = 50, ipopt_options: dict | None = None, velocity_margin: float = 0.0):
         """Args:
             intervals: equal collocation intervals.
-            ipopt_options: IPOPT options overriding the solver's defaults.
+            ipopt_options: IPOPT options overriding the solver's defaults (each checked by IPOPT here:
+                a misspelt name or a value out of range is a ConfigError naming it).
             velocity_margin: the training solves' velocity bounds tightened by this fraction (0 to
                 0.5; the system's declared velocities, every bound moved towards 0 by ``margin *
                 |bound|``), so that a learned policy that overshoots the optimal trajectories a
@@ -40,7 +42,7 @@ class Transcription:
                 or not 0.0 <= float(velocity_margin) <= 0.5:
             raise ConfigError(f"velocity_margin must be a number in [0, 0.5], got {velocity_margin!r}")
         self.intervals = int(intervals)
-        self.ipopt_options = dict(ipopt_options or {})
+        self.ipopt_options = check_ipopt_options(ipopt_options)  # by IPOPT itself, before any run is written
         self.degree = 3
         self.velocity_margin = float(velocity_margin)
 
