@@ -65,3 +65,19 @@ class NoSuccessError(TorchTrajError, RuntimeError):
     def __init__(self, message: str, result=None):
         super().__init__(message)
         self.result = result
+
+
+class UnfaithfulConfigError(ConfigError):
+    """An object's ``config()`` cannot rebuild it (an init argument it leaves out, one that is not plain
+    data): it would be lost where the object is recorded (``run.json``, a run's fingerprint) or rebuilt
+    from its class path in a worker process.  Names the class, the argument and the fix."""
+
+
+class CellsFailedError(TorchTrajError, RuntimeError):
+    """Cells of a study failed (their errors are in the study's ``cells.json``; the others finished).
+
+    ``records`` are the study's cell records, the failed ones with their ``error``."""
+
+    def __init__(self, message: str, records=None):
+        super().__init__(message)
+        self.records = records

@@ -43,7 +43,8 @@ from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
-from torchtraj.systems import ControlSystem, system_name
+from torchtraj.strategies.config import plain
+from torchtraj.systems import ControlSystem, checked_config, system_name
 from torchtraj.threads import pinned_threads
 
 log = logging.getLogger("torchtraj.learning")
@@ -153,6 +154,7 @@ class LearningLoop:
         if self.handover is not None:  # against the system now, not first in a later evaluation
             self.handover.check(self.system, self.problem.x_goal, self.problem.u_goal)
         self.fingerprint = self._fingerprint(fingerprint)
+        self._legacy_fingerprint = self._fingerprint(fingerprint, legacy=True)
         self.run_files: dict[str, bytes] = {}  # further files (e.g. config.yaml) written at the same point
 
     def run_info(self) -> RunInfo:
@@ -164,15 +166,21 @@ class LearningLoop:
                               handover=self.handover)
 
     # --- identity of a run -------------------------------------------------------------
-    def _fingerprint(self, extra: dict | None) -> str:
+    def _fingerprint(self, extra: dict | None, legacy: bool = False) -> str:
         """Hash of what determines the run's data; resuming with other settings is refused.
 
-        The budget is not part of it: a finished run can be continued with a larger one."""
+        The budget is not part of it: a finished run can be continued with a larger one.  Strategies
+        enter by class path and settings (:meth:`Strategy.spec`; a setting that is not plain data is an
+        :class:`~torchtraj.errors.UnfaithfulConfigError`), the system by its checked config.
+        ``legacy=True``: strategies by ``repr``, as torchtraj 0.2.0 and earlier hashed them (a repr with
+        an object address made every resume refuse); run directories they wrote resume under it
+        (:meth:`_check_existing`)."""
+        strategies = getattr(self.strategy, "strategies", self.strategy)
         data = {
-            "system": [system_name(self.system), self.system.config()], "problem": self.problem.to_dict(),
+            "system": [system_name(self.system), checked_config(self.system)], "problem": self.problem.to_dict(),
             "solver": self.solver_settings.to_dict(), "points": self.points, "spacing": self.point_spacing,
             "approximator": [type(self.approximator).__name__, getattr(self.approximator, "config", dict)()],
-            "strategy": repr(getattr(self.strategy, "strategies", self.strategy)),
+            "strategy": repr(strategies) if legacy else plain(strategies, "strategy"),
             "filter": repr(self.data_filter), "seed": self.seed, "extra": extra or {},
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -216,9 +224,13 @@ class LearningLoop:
                 raise StoreError(f"{self.dir.checkpoint} is missing but the run has gone past its first iteration "
                                  f"({', '.join(later[:3])}, ...): restore checkpoint.pt from a backup or start a "
                                  "new run directory")
-        if stored is not None and stored != self.fingerprint:
+        if stored is not None and stored not in (self.fingerprint, self._legacy_fingerprint):
             raise ConfigError(f"{self.dir.root} holds a run with other settings (fingerprint "
                               f"{stored} != {self.fingerprint}); use another run_dir")
+        if stored is not None and stored != self.fingerprint:  # written by torchtraj <= 0.2.0, same settings
+            log.info("%s: fingerprinted by strategy repr (torchtraj <= 0.2.0); it continues under %s",
+                     self.dir.root, stored)
+            self.fingerprint = stored  # checkpoint, store manifest and run.json keep the one they hold
         return state
 
     def _load_state(self) -> dict:

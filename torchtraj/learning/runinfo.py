@@ -5,10 +5,12 @@
      "problem": {...PointToPointProblem.to_dict()...},
      "solver": {"class_path": "torchtraj.learning.HermiteSimpson", "init_args": {...}},
      "approximator": {"class_path": "approximators.ExactGP", "config": {...}},
-     "strategies": [{"class_path": ..., "repr": ...}, ...], "data_filter": ...,
+     "strategies": [{"class_path": ..., "init_args": {...}, "repr": ...}, ...], "data_filter": ...,
      "handover": {...Handover.to_dict()...} or null, "points_per_trajectory": 40,
      "versions": {...}, "fingerprint": "..."}
 
+A strategy's ``class_path`` and ``init_args`` are :meth:`Strategy.spec` (what the fingerprint hashes;
+``repr`` is for reading only); runs of torchtraj 0.2.0 recorded the module path and ``repr`` alone.
 Runs of version 0.1.0 wrote ``{"system": "manutec_r3", "system_config": {...}, "problem": {...},
 "fingerprint": ...}``; :meth:`RunInfo.from_dict` reads both.
 """
@@ -21,6 +23,7 @@ from dataclasses import asdict, dataclass, field
 from torchtraj.errors import StoreError
 from torchtraj.problem import PointToPointProblem
 from torchtraj.simulation.handover import Handover
+from torchtraj.strategies.config import plain
 from torchtraj.systems import ControlSystem, as_system, system_spec
 from torchtraj.validation import jsonable
 
@@ -68,7 +71,7 @@ class RunInfo:
                            "config": jsonable(getattr(approximator, "config", dict)())}
         return cls(system=system_spec(system), problem=problem.to_dict(), fingerprint=fingerprint,
                    solver=solver_info, approximator=approx_info,
-                   strategies=[{"class_path": class_path(s), "repr": repr(s)} for s in strategies],
+                   strategies=[{**plain(s, "strategy"), "repr": repr(s)} for s in strategies],
                    data_filter=None if data_filter is None else repr(data_filter),
                    points_per_trajectory=points_per_trajectory,
                    handover=None if handover is None else Handover.from_dict(handover).to_dict(),

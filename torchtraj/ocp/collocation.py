@@ -21,7 +21,7 @@ from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.ocp.trajectory import Trajectory
 from torchtraj.ocp.transcription import build_nlp, costates
 from torchtraj.problem import PointToPointProblem
-from torchtraj.systems import ControlSystem, make_system, system_name
+from torchtraj.systems import ControlSystem, checked_config, make_system, system_name
 from torchtraj.validation import jsonable as _jsonable
 
 #: IPOPT options used unless overridden (console output off)
@@ -108,8 +108,9 @@ class DirectCollocation:
             raise ConfigError(f"IPOPT rejected the options {options}: {exc}") from exc
 
     def spec(self) -> SolverSpec:
-        """Plain data rebuilding this solver (system alias or class path + config, problem dict, settings)."""
-        return SolverSpec(system=system_name(self.system), system_config=_jsonable(self.system.config()),
+        """Plain data rebuilding this solver (system alias or class path + config, problem dict, settings);
+        refuses a system whose ``config()`` would not rebuild it in a worker (:func:`checked_config`)."""
+        return SolverSpec(system=system_name(self.system), system_config=_jsonable(checked_config(self.system)),
                           problem=self.problem.to_dict(), method=self.method, intervals=self.intervals,
                           degree=self.degree, ipopt_options=dict(self.ipopt_options),
                           warm_start_options=dict(self.warm_start_options),

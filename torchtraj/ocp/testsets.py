@@ -27,7 +27,7 @@ from torchtraj.ocp.collocation import MAX_INTERVALS, SolverSpec
 from torchtraj.ocp.parallel import solve_many
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.parallel import ExecutorSpec
-from torchtraj.systems import ControlSystem, as_system, system_name
+from torchtraj.systems import ControlSystem, as_system, checked_config, system_name
 
 TESTSETS = ("distance_groups", "previous_work")
 DISTANCES = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
@@ -118,7 +118,7 @@ def generate_testset(
         raise ConfigError(f"workers must be a positive integer or None, got {workers!r}")
     model = as_system(system, **dict(system_config or {}))
     # a named system keeps the arguments as given (the provenance of existing stores stays the same)
-    config = model.config() if isinstance(system, ControlSystem) else dict(system_config or {})
+    config = checked_config(model) if isinstance(system, ControlSystem) else dict(system_config or {})
     spec = SolverSpec(system=system if isinstance(system, str) else system_name(model), system_config=config,
                       method=method,
                       intervals=intervals, degree=degree, ipopt_options=ipopt_options)

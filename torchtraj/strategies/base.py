@@ -21,7 +21,9 @@ import torch
 from torchtraj.box import Box
 from torchtraj.errors import ConfigError
 from torchtraj.ocp.trajectory import Trajectory
+from torchtraj.strategies.config import Configured
 from torchtraj.strategies.feasibility import make_feasible
+from torchtraj.validation import import_subclass
 
 #: ``flow(x (B, n_x), u (B, n_u), dt) -> x(t + dt) (B, n_x)`` with the control held fixed
 Flow = Callable[[torch.Tensor, torch.Tensor, float], torch.Tensor]
@@ -118,13 +120,16 @@ def check_settings(strategy) -> None:
             raise ConfigError(f"{label} must be finite, got {value!r}")
 
 
-class Strategy(ABC):
+class Strategy(Configured, ABC):
     """One start-state selection strategy.
 
     A dataclass strategy's settings are checked when it is built (:func:`check_settings`); a
-    subclass with its own ``__post_init__`` calls ``super().__post_init__()``."""
+    subclass with its own ``__post_init__`` calls ``super().__post_init__()``.  Its settings are
+    :meth:`config` (the init arguments, :mod:`torchtraj.strategies.config`), what it learns while it
+    runs :meth:`state_dict`; a run's fingerprint records :meth:`spec`."""
 
     name: str = "strategy"
+    _public_package = "torchtraj.strategies"
 
     def __post_init__(self):
         check_settings(self)
@@ -142,10 +147,21 @@ class Strategy(ABC):
         return 0
 
     def state_dict(self) -> dict:
+        """What the strategy learned while running (tensors and plain data; a run's checkpoint holds it)."""
         return {}
 
     def load_state_dict(self, state: dict) -> None:  # noqa: B027 - stateless strategies keep nothing
         """Restore what :meth:`state_dict` returned (for resuming a run)."""
+
+
+def as_strategy(value) -> Strategy:
+    """A strategy from an instance or a ``{"class_path", "init_args"}`` dict (:meth:`Strategy.spec`)."""
+    if isinstance(value, Strategy):
+        return value
+    if not isinstance(value, dict) or "class_path" not in value or set(value) - {"class_path", "init_args"}:
+        raise ConfigError(f"a strategy is an instance or a dict with keys class_path and init_args, got {value!r}")
+    cls = import_subclass(value["class_path"], Strategy, ConfigError)
+    return cls(**dict(value.get("init_args") or {}))
 
 
 @dataclass

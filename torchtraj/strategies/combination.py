@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from torchtraj.errors import ConfigError
-from torchtraj.strategies.base import Candidate, Strategy, StrategyContext
+from torchtraj.strategies.base import Candidate, Strategy, StrategyContext, as_strategy
 
 
 class RoundRobin(Strategy):
-    """Takes turns between ``strategies``; one whose pool is empty yields to the next.
+    """Takes turns between ``strategies`` (instances or ``class_path``/``init_args`` dicts); one whose
+    pool is empty yields to the next.
 
     Every strategy observes every trajectory.  ``propose`` returns the candidate of the
     first strategy (from the current turn on) that has one, and moves the turn past it.
@@ -18,6 +19,7 @@ class RoundRobin(Strategy):
     def __init__(self, strategies: list[Strategy]):
         if not strategies:
             raise ConfigError("RoundRobin needs at least one strategy")
+        strategies = [as_strategy(s) for s in strategies]
         names = [s.name for s in strategies]
         if len(set(names)) != len(names):
             raise ConfigError(f"strategy names must be unique, got {names}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 from torchtraj.box import Box
 from torchtraj.errors import ConfigError
 from torchtraj.systems.base import ControlSystem
+from torchtraj.systems.faithful import checked_config
 from torchtraj.systems.manutec_r3 import ManutecR3
 from torchtraj.systems.simple import CartPole, DoubleIntegrator, Pendulum
 from torchtraj.validation import import_subclass
@@ -63,10 +64,11 @@ def system_name(system: ControlSystem) -> str:
 
 
 def system_spec(system: ControlSystem) -> dict:
-    """``{"class_path": ..., "init_args": ...}`` of ``system`` (plain data, JSON-ready)."""
+    """``{"class_path": ..., "init_args": ...}`` of ``system`` (plain data, JSON-ready); refuses a system
+    whose ``config()`` would not rebuild it (:func:`~torchtraj.systems.faithful.checked_config`)."""
     from torchtraj.validation import jsonable
 
-    return {"class_path": system_path(system), "init_args": jsonable(system.config())}
+    return {"class_path": system_path(system), "init_args": jsonable(checked_config(system))}
 
 
 def as_system(value, **kwargs) -> ControlSystem:
@@ -84,4 +86,5 @@ def as_system(value, **kwargs) -> ControlSystem:
 
 
 __all__ = ["Box", "CartPole", "ControlSystem", "DoubleIntegrator", "ManutecR3", "Pendulum",
-           "SYSTEMS", "as_system", "make_system", "system_class", "system_name", "system_path", "system_spec"]
+           "SYSTEMS", "as_system", "checked_config", "make_system", "system_class", "system_name", "system_path",
+           "system_spec"]

@@ -74,7 +74,11 @@ class ControlSystem(ABC):
         return type(self).__name__
 
     def config(self) -> dict:
-        """Constructor arguments that rebuild this system (provenance, workers)."""
+        """Constructor arguments that rebuild this system: ``type(self)(**config())`` (provenance, workers).
+
+        The default ``{}`` suits a system without init arguments; a system with some returns them
+        (one at its default may be left out), else recording it or sending it to a worker process
+        is refused (:func:`~torchtraj.systems.faithful.checked_config`)."""
         return {}
 
     def __repr__(self) -> str:
