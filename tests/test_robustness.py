@@ -472,3 +472,25 @@ def test_evaluate_on_a_plant_keeps_the_model_and_without_one_is_todays_evaluatio
     with pytest.raises(ShapeError, match="has 1 states and 1 controls"):  # the same controls, fewer states
         evaluate(str(runs[0]), testset, tmp_path / "wrong", plant=Integrator(), **kw)
     assert not (tmp_path / "wrong").exists()
+
+
+def test_a_sweep_takes_hand_over_settings_and_a_budget_for_every_policy(tiny_runs, tmp_path):
+    # the hand-over design as a lever (settings over each run's) and the policy after 1 of 2 trajectories
+    import json
+
+    import pandas as pd
+
+    from torchtraj.evaluation.robustness import robustness
+
+    runs, testset = tiny_runs
+    common = {"policies": {"a": str(runs[0])}, "testset": testset, "perturbation": "noise", "magnitudes": [0.0],
+              "sample_time": 0.05, "handover_horizon": 5.0, "limit": 3}
+    robustness(**common, out_dir=tmp_path / "run")
+    robustness(**common, out_dir=tmp_path / "changed", budget=1, handover_settings={"c_in": 0.05, "Q_i": 50.0})
+    run, changed = (json.loads((tmp_path / k / "summary.json").read_text())["settings"] for k in ("run", "changed"))
+    assert run["budget"] is None and changed["budget"] == 1
+    assert changed["handover_settings"]["a"]["c_in"] == 0.05 and changed["handover_settings"]["a"]["Q_i"] == 50.0
+    assert run["handover_settings"]["a"]["c_in"] != 0.05
+    # another policy and another hand-over fly differently
+    per = {k: pd.read_csv(tmp_path / k / "per_trajectory.csv") for k in ("run", "changed")}
+    assert not np.allclose(per["run"]["final_distance"], per["changed"]["final_distance"])

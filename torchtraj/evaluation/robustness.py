@@ -38,6 +38,7 @@ import torch
 from torchtraj.errors import ConfigError
 from torchtraj.evaluation import metrics as M
 from torchtraj.evaluation.evaluate import FAILURE_EVENTS, evaluate_cases
+from torchtraj.evaluation.metric_table import values, view
 from torchtraj.evaluation.resolve import resolve
 from torchtraj.evaluation.testset import ReferenceCase, load_testset
 from torchtraj.io import atomic_write_text
@@ -47,9 +48,8 @@ from torchtraj.systems import ControlSystem, as_system, system_spec
 __all__ = ["PERTURBATIONS", "evaluate_conditions", "evaluate_sampled_cases", "margin", "robustness"]
 
 PERTURBATIONS = ("plant", "sample_time", "delay", "noise", "disturbance")
-#: the columns of the per-magnitude table
-TABLE_COLUMNS = ("policy", "perturbation", "magnitude", "nominal", "n", "success_rate", "reached_rate",
-                 "median_time_to_goal", "median_final_distance", "events")
+#: the columns of the per-magnitude table: the condition, then the robustness view of the metric table
+TABLE_COLUMNS = ("policy", "perturbation", "magnitude", "nominal", *(m.name for m in view("robustness")))
 
 
 def _row(case: ReferenceCase, system, x_goal, event: str, t_event: float, x_fin, d: float, t_close: float,
@@ -159,15 +159,8 @@ def _default_nominal(perturbation: str, base: dict, plant_spec: dict | None, par
 
 
 def _summary_row(table: pd.DataFrame) -> dict:
-    n = len(table)
-    ttg = table["time_to_goal"].to_numpy(dtype=np.float64)
-    fd = table["final_distance"].to_numpy(dtype=np.float64)
-    return {"n": n, "success_rate": float(table["success"].mean()) if n else math.nan,
-            "reached_rate": float(table["reached"].mean()) if n else math.nan,
-            "median_time_to_goal": float(np.median(ttg[np.isfinite(ttg)])) if np.isfinite(ttg).any() else math.nan,
-            "median_final_distance": float(np.median(fd[np.isfinite(fd)])) if np.isfinite(fd).any() else math.nan,
-            "events": json.dumps({str(k): int(v) for k, v in table["event"].value_counts().items()},
-                                 sort_keys=True)}
+    row = values("robustness", table)
+    return {k: json.dumps(v, sort_keys=True) if isinstance(v, dict) else v for k, v in row.items()}
 
 
 def robustness(
@@ -187,6 +180,8 @@ def robustness(
     direction: list[float] | None = None,
     max_step: float = 1e-3,
     handover: bool = True,
+    handover_settings: dict | str | None = None,
+    budget: int | None = None,
     handover_horizon: float = 10.0,
     horizon_factor: float = 3.0,
     c_succ: float = M.C_SUCC,
@@ -218,6 +213,9 @@ def robustness(
         max_step: the largest RK4 substep of the sampled plant [s].
         handover: with the run's LQR-PI hand-over near the goal (margin by the reach rate; without,
             by the success rate).
+        handover_settings: hand-over settings over each run's (a dict, or a YAML file such as
+            ``configs/handover/manutec_r3_fast_integral.yaml``): the hand-over design as a lever.
+        budget: every run's policy after this many successful trajectories (default: its last).
         handover_horizon: horizon with hand-over [s].
         horizon_factor: horizon without hand-over, in units of the reference's t_f.
         c_succ: success threshold: a rollout succeeds when its closest approach to the goal is below it
@@ -255,7 +253,8 @@ def robustness(
         cases = cases[: int(limit)]
     base = {"sample_time": sample_time, "delay": delay, "noise_std": noise_std, "noise_seed": noise_seed,
             "disturbance": dist, "max_step": max_step}
-    resolved = {label: resolve(path, handover=handover) for label, path in labelled.items()}
+    resolved = {label: resolve(path, handover=handover, handover_settings=handover_settings if handover else None,
+                               budget=budget) for label, path in labelled.items()}
     # every setting is checked before the first simulation
     for r in resolved.values():
         base_plant = r.system if plant is None else as_system(plant)
@@ -347,7 +346,7 @@ def robustness(
             "policies": labelled, "testset": str(testset), "n_cases": len(cases), "magnitudes": values,
             "plant": plant_spec if plant is not None else None,
             "models": {label: system_spec(r.system) for label, r in resolved.items()},
-            "handover": handover,
+            "handover": handover, "budget": budget,
             "handover_settings": {label: None if r.handover is None else r.handover.to_dict()
                                   for label, r in resolved.items()},
             "sample_time": sample_time, "delay": delay, "noise_std": noise_std, "noise_seed": noise_seed,
