@@ -50,7 +50,7 @@ COVERED = {
     "study/learning_curves_report.yaml": "test_learning_curve_study_and_report_run (slow)",
     **{f"study/{name}": f"test_seeded_study_runs[{name}] (slow)" for name in SEEDED_STUDIES},
     "handover/manutec_r3_paper.yaml": "test_manutec_fit_runs (slow; every Manutec fit config names it)",
-    "handover/manutec_r3_fast_integral.yaml": "test_lqr.py::test_the_fast_integral_handover_reaches_the_goal_sooner_...",
+    "handover/manutec_r3_fast_integral.yaml": "test_lqr.py::test_the_fast_integral_handover_reaches_...",
 }
 
 
