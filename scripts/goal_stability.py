@@ -31,6 +31,7 @@ def main() -> None:
     import pandas as pd
     import torch
 
+    from torchtraj.evaluation.layout import budget_dir_name
     from torchtraj.policy import load_policy
     from torchtraj.study.curves import scan_cells
 
@@ -44,7 +45,7 @@ def main() -> None:
     rows = []
     for cell in scan_cells(args.study):
         run = args.study / cell["name"] / "run"
-        table = args.study / cell["name"] / args.evaluation / f"budget_{args.budget:03d}" / "per_trajectory.csv"
+        table = args.study / cell["name"] / args.evaluation / budget_dir_name(args.budget) / "per_trajectory.csv"
         if not table.is_file():
             continue
         policy = load_policy(run, budget=args.budget)

@@ -28,6 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from torchtraj.evaluation.layout import budget_dir_name  # noqa: E402
 from torchtraj.study.stats import bootstrap_rate, holm, summarize, welch  # noqa: E402
 
 CELL = re.compile(r"^(?P<scenario>.+)__(?P<approximator>.+)__seed(?P<seed>\d+)$")
@@ -53,7 +54,7 @@ def collect(study_dirs: list[Path], budget: int | None) -> dict:
             if not m:
                 continue
             for evaluation in sorted(p for p in cell.iterdir() if p.is_dir() and p.name != "run"):
-                folder = evaluation if budget is None else evaluation / f"budget_{budget:03d}"
+                folder = evaluation if budget is None else evaluation / budget_dir_name(budget)
                 if not (folder / "per_trajectory.csv").exists() or not (folder / "summary.json").exists():
                     continue
                 table[evaluation.name][(m["scenario"], m["approximator"])][int(m["seed"])] = outcomes(folder)

@@ -15,6 +15,7 @@ from tests.figures import drawn_figures  # noqa: F401 (fixture)
 from torchtraj import experiment
 from torchtraj.errors import ConfigError
 from torchtraj.evaluation import evaluate, learning_curve
+from torchtraj.evaluation.layout import budget_dir_name
 from torchtraj.learning import HermiteSimpson, LearningLoop
 from torchtraj.strategies import HaltonStrategy
 from torchtraj.systems import DoubleIntegrator
@@ -49,7 +50,7 @@ def test_each_budget_is_the_evaluation_of_the_approximator_after_it(tmp_path, ru
         assert row["success"] == 100.0 * direct["success"].mean()
         assert row["reached"] == 100.0 * direct["reached"].mean()
         assert row["median_final_distance"] == direct["final_distance"].median()
-        written = json.loads((tmp_path / "c" / f"budget_{k}" / "summary.json").read_text())["settings"]
+        written = json.loads((tmp_path / "c" / budget_dir_name(k) / "summary.json").read_text())["settings"]
         assert (written["budget"], written["label"], written["n_grid"], written["handover"]) == \
             (k, f"tiny, {k} trajectories", 11, False)
     assert table["reached"].max() > 0
@@ -64,7 +65,7 @@ def test_evaluations_are_reused_for_the_same_test_set_only(tmp_path, run_and_tes
     run, testset = run_and_testset
     out = tmp_path / "c"
     first, _ = learning_curve(run, testset, [1], out, label="mine", handover=True, **FAST)
-    summary = out / "budget_1" / "summary.json"
+    summary = out / "budget_001" / "summary.json"
     settings = json.loads(summary.read_text())["settings"]
     assert settings["handover"] is True and settings["label"] == "mine, 1 trajectories"
     assert list(first["scenario"]) == ["mine"]
@@ -78,11 +79,22 @@ def test_evaluations_are_reused_for_the_same_test_set_only(tmp_path, run_and_tes
     assert json.loads(summary.read_text())["settings"]["testset"] == str(moved)
 
 
+def test_an_unpadded_budget_folder_of_an_earlier_version_is_reused(tmp_path, run_and_testset, drawn_figures):  # noqa: F811
+    run, testset = run_and_testset
+    out = tmp_path / "c"
+    first, _ = learning_curve(run, testset, [1], out, **FAST)
+    (out / "budget_001").rename(out / "budget_1")  # the layout `torchtraj curve` wrote before
+    stamp = (out / "budget_1" / "summary.json").stat().st_mtime_ns
+    again, _ = learning_curve(run, testset, [1, 2], out, **FAST)
+    assert again.iloc[:1].equals(first) and (out / "budget_1" / "summary.json").stat().st_mtime_ns == stamp
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["budget_002", "budget_1"]
+
+
 def test_default_output_folder_and_bad_budgets(run_and_testset, drawn_figures):  # noqa: F811
     run, testset = run_and_testset
     table, path = learning_curve(run, testset, [1], **FAST)
     assert path == run / "learning_curve" / "learning_curve.png" and list(table["budget"]) == [1]
-    assert (run / "learning_curve" / "budget_1" / "per_trajectory.csv").is_file()
+    assert (run / "learning_curve" / "budget_001" / "per_trajectory.csv").is_file()
     with pytest.raises(ConfigError, match="at least one budget"):
         learning_curve(run, testset, [])
     with pytest.raises(ConfigError, match="never reached"):

@@ -89,11 +89,11 @@ def test_validation_hparams_and_one_log_across_resumes(tmp_path, testset):
     assert list(table["budget"]) == [1, 4] and list(table["n"]) == [3, 3]
     assert table["success"].between(0, 100).all()
     assert figure.is_file() and figure.with_suffix(".pdf").is_file()
-    assert (tmp_path / "curve" / "budget_1" / "per_trajectory.csv").is_file()
-    summary = (tmp_path / "curve" / "budget_4" / "summary.json").stat().st_mtime_ns
+    assert (tmp_path / "curve" / "budget_001" / "per_trajectory.csv").is_file()
+    summary = (tmp_path / "curve" / "budget_004" / "summary.json").stat().st_mtime_ns
     again, _ = learning_curve(run, testset, [1, 4], tmp_path / "curve", limit=3)
     assert again.equals(table)
-    assert (tmp_path / "curve" / "budget_4" / "summary.json").stat().st_mtime_ns == summary  # reused
+    assert (tmp_path / "curve" / "budget_004" / "summary.json").stat().st_mtime_ns == summary  # reused
     with pytest.raises(ConfigError, match="never reached"):
         learning_curve(run, testset, [9], tmp_path / "curve")
 

@@ -4,8 +4,9 @@
 
 For each budget ``k`` the approximator the run held after its ``k``-th successful trajectory
 (:func:`torchtraj.policy.attempt_for_budget`; nothing is retrained) is evaluated into
-``<out_dir>/budget_<k>/`` (table, summary, figures) and the success rate against ``k`` is drawn
-with :func:`torchtraj.study.curves.plot_learning_curves` (``learning_curve.png`` and ``.pdf``).
+``<out_dir>/budget_<k>/`` (table, summary, figures; ``budget_005``, :mod:`torchtraj.evaluation.layout`)
+and the success rate against ``k`` is drawn with :func:`torchtraj.study.curves.plot_learning_curves`
+(``learning_curve.png`` and ``.pdf``).
 Evaluations already in ``out_dir`` are reused, so a longer run only adds its new budgets.
 """
 
@@ -14,10 +15,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from torchtraj.errors import ConfigError
+from torchtraj.evaluation.layout import budget_dir
+from torchtraj.evaluation.metric_table import values
 from torchtraj.learning.rundir import RunDirectory
 
 __all__ = ["learning_curve"]
@@ -54,16 +56,14 @@ def learning_curve(run_dir: str | Path, testset: str | Path, budgets: list[int],
     approximator = str((info.get("approximator") or {}).get("class_path", "approximator")).rpartition(".")[2]
     rows = []
     for k in budgets:
-        sub = out / f"budget_{k}"
+        sub = budget_dir(out, k)
         if not (sub / "summary.json").is_file() or json.loads((sub / "summary.json").read_text()).get(
                 "settings", {}).get("testset") != str(testset):
             evaluate(str(run.root), testset, sub, budget=k, handover=handover, label=f"{label}, {k} trajectories",
                      progress=progress, **settings)
         table = pd.read_csv(sub / "per_trajectory.csv")
-        rows.append({"scenario": label, "approximator": approximator, "seed": 0, "budget": k, "n": len(table),
-                     "success": 100.0 * float(table["success"].mean()),
-                     "reached": 100.0 * float(table["reached"].mean()),
-                     "median_final_distance": float(np.nanmedian(table["final_distance"]))})
+        rows.append({"scenario": label, "approximator": approximator, "seed": 0, "budget": k,
+                     **values("curve", table)})
     curve = pd.DataFrame(rows)
     out.mkdir(parents=True, exist_ok=True)
     curve.to_csv(out / "learning_curve.csv", index=False)

@@ -8,7 +8,8 @@ closed loop starts at the reference's start state and runs
 - with hand-over (Sec. III-C): the :class:`SwitchedPolicy` until ``handover_horizon``
   seconds, the goal ball, leaving the PI region or the state box.
 
-Metrics per trajectory (:mod:`torchtraj.evaluation.metrics`): end time ``t'_sim`` and
+Metrics per trajectory (:mod:`torchtraj.evaluation.metrics`; the columns in
+:data:`torchtraj.evaluation.metric_table.COLUMNS`): end time ``t'_sim`` and
 distance ``d`` of the closest approach (eqs. 12-13, over the output grid, the event
 point and every accepted integrator step), end-time ratio (14), NMSE on
 ``nmse_points`` points over ``[0, t_f,ref]`` (15; after an early event the state
@@ -28,6 +29,7 @@ from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError
 from torchtraj.evaluation import metrics as M
+from torchtraj.evaluation.metric_table import case_table
 from torchtraj.evaluation.resolve import resolve_policy
 from torchtraj.evaluation.testset import ReferenceCase, load_testset
 from torchtraj.ocp.trajectory import Trajectory
@@ -205,6 +207,6 @@ def evaluate_cases(
                                  "event": event})
         bar.update(len(chunk))
         if on_batch is not None:
-            on_batch(pd.DataFrame(rows))
+            on_batch(case_table(rows))
     bar.close()
-    return pd.DataFrame(rows), rollouts
+    return case_table(rows), rollouts

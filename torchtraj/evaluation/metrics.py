@@ -21,6 +21,7 @@ import numpy as np
 from scipy.integrate import trapezoid
 
 from torchtraj.errors import NonFiniteError, ShapeError
+from torchtraj.evaluation.metric_table import view
 
 __all__ = [
     "C_SUCC", "REACH_TOL", "closest_approach", "cost_ratio", "end_time", "end_time_ratio",
@@ -143,35 +144,24 @@ def time_to_reach(t, x, x_goal, tol: float = REACH_TOL) -> float:
     return float(t[i - 1] + s * (t[i] - t[i - 1]))
 
 
-_SUMMARY_COLUMNS = ("final_distance", "end_time", "end_time_ratio", "nmse", "cost_ratio", "time_to_goal")
+def summarize(table, group_column: str = "group", columns: Sequence[str] | None = None) -> dict:
+    """Per-group and overall summary of a per-trajectory table (a pandas DataFrame): the metrics of
+    :data:`~torchtraj.evaluation.metric_table.VIEWS` ``["summary"]``.
 
-
-def _stats(values: np.ndarray) -> dict:
-    v = values[np.isfinite(values)]
-    if v.size == 0:
-        return {"n": 0, "mean": None, "median": None, "q25": None, "q75": None, "min": None, "max": None}
-    q25, med, q75 = np.percentile(v, [25, 50, 75])
-    return {"n": int(v.size), "mean": float(v.mean()), "median": float(med), "q25": float(q25),
-            "q75": float(q75), "min": float(v.min()), "max": float(v.max())}
-
-
-def summarize(table, group_column: str = "group", columns: Sequence[str] = _SUMMARY_COLUMNS) -> dict:
-    """Per-group and overall summary of a per-trajectory table (a pandas DataFrame).
-
-    The table needs boolean ``success`` and ``reached`` columns; every name in
-    ``columns`` present in it is summarised by its finite values (mean, median,
-    quartiles, extremes).  Returns a JSON-ready dict ``{"overall": ..., "groups": {g: ...}}``.
+    The table needs boolean ``success`` and ``reached`` columns; every distribution (``stats``) of the
+    view whose column is present (and in ``columns``, if given) is summarised by its finite values (mean,
+    median, quartiles, extremes), the events if there is an ``event`` column; a rate without starts is
+    ``None``.  Returns a JSON-ready dict ``{"overall": ..., "groups": {g: ...}}``.
     """
+    shown = [m for m in view("summary") if m.summary != "stats" or columns is None or m.column in columns]
 
     def block(frame) -> dict:
-        out = {"n": int(len(frame)), "successes": int(frame["success"].sum()),
-               "reached": int(frame["reached"].sum())}
-        out["success_rate"] = out["successes"] / out["n"] if out["n"] else None
-        for name in columns:
-            if name in frame:
-                out[name] = _stats(frame[name].to_numpy(dtype=np.float64))
-        if "event" in frame:
-            out["events"] = {str(k): int(v) for k, v in frame["event"].value_counts().items()}
+        out = {}
+        for m in shown:
+            if m.summary in ("stats", "counts") and m.column not in frame:
+                continue
+            value = m.value(frame)
+            out[m.name] = None if isinstance(value, float) and math.isnan(value) else value
         return out
 
     groups = {}

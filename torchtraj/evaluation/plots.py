@@ -30,6 +30,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
 from torchtraj.errors import StoreError
+from torchtraj.evaluation.metric_table import column as table_column
 
 __all__ = ["ONE_COLUMN", "TWO_COLUMN", "compare_runs", "paper_style", "plot_failures", "plot_fig2", "plot_fig3",
            "plot_joint_space", "plot_tip_path", "save_figure", "state_units"]
@@ -47,16 +48,6 @@ _PAPER_RC = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.la
              "lines.linewidth": 1.0, "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6,
              "pdf.fonttype": 42,
              "savefig.bbox": "tight", "savefig.pad_inches": 0.02}
-
-#: labels of the per-trajectory columns: (title in words, axis label with unit)
-_LABELS = {
-    "final_distance": ("final distance to the goal", r"$\|x(t'_{sim}) - x_{goal}\|$ [state norm]"),
-    "end_time_ratio": ("end-time ratio", r"$t'_{sim} / t_{f,ref}$ [-]"),
-    "nmse": ("tracking error (NMSE)", "NMSE to the reference [-]"),
-    "cost_ratio": ("Lagrange cost, simulated / optimal", "cost ratio [-]"),
-    "end_time": ("time of closest approach", r"$t'_{sim}$ [s]"),
-}
-
 
 def paper_style():
     """The rcParams context of the figures here (use around building *and* saving a figure)."""
@@ -208,9 +199,8 @@ def plot_fig2(tables: dict[str, pd.DataFrame], path: Path | str, width: float = 
         for ax, column, log in ((axes[1], "final_distance", True), (axes[2], "end_time_ratio", False),
                                 (axes[3], "nmse", True)):
             _grouped_boxes(ax, tables, groups, column, log)
-            title, unit = _LABELS[column]
-            ax.set_title(title)
-            ax.set_ylabel(unit)
+            ax.set_title(table_column(column).title)
+            ax.set_ylabel(table_column(column).axis)
         fig.supxlabel(_GROUP_AXIS)
         return save_figure(fig, path)
 
@@ -226,8 +216,8 @@ def plot_fig3(tables: dict[str, pd.DataFrame], path: Path | str, width: float = 
         axes = fig.subplots(1, 3)
         for ax, column, title, log in (
                 (axes[0], "final_distance", "closest distance to the goal", True),
-                (axes[1], "cost_ratio", _LABELS["cost_ratio"][0], False),
-                (axes[2], "end_time", _LABELS["end_time"][0], False)):
+                (axes[1], "cost_ratio", table_column("cost_ratio").title, False),
+                (axes[2], "end_time", table_column("end_time").title, False)):
             data, hidden, shown_all = [], [0, 0], []
             for table in tables.values():
                 v, nonpositive, not_finite = _shown(table[column], log)
@@ -240,7 +230,7 @@ def plot_fig3(tables: dict[str, pd.DataFrame], path: Path | str, width: float = 
             ax.set_xticks(range(1, len(labels) + 1))
             ax.set_xticklabels(labels, rotation=20)
             ax.set_title(title)
-            ax.set_ylabel(_LABELS[column][1])
+            ax.set_ylabel(table_column(column).axis)
             ax.set_xlabel("policy")
             if log:
                 _log_axis(ax, shown_all)

@@ -16,8 +16,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from torchtraj.errors import ConfigError
 
 __all__ = ["ValidationSettings"]
@@ -80,14 +78,12 @@ class ValidationSettings:
         return self._cases
 
     def evaluate(self, approximator, system, problem, handover=None) -> dict:
-        """``{"val_success", "val_median_final_distance", "val_n"}`` of the current policy."""
+        """``val_<name>`` of the current policy for each metric of the validation view (metric_table)."""
         from torchtraj.evaluation.evaluate import evaluate_cases
+        from torchtraj.evaluation.metric_table import values
         from torchtraj.policy import TrainedPolicy
 
         policy = TrainedPolicy(approximator, system, problem, handover).closed_loop(self.handover)
         table, _ = evaluate_cases(policy, self.cases(), system, problem, handover=self.handover, rtol=self.rtol,
                                   atol=self.atol, n_grid=self.n_grid, progress=False)
-        distance = table["final_distance"].to_numpy(dtype=float)
-        return {"val_success": float(table["success"].mean()),
-                "val_median_final_distance": float(np.nanmedian(distance)) if np.isfinite(distance).any()
-                else float("nan"), "val_n": int(len(table))}
+        return {f"val_{name}": value for name, value in values("validation", table).items()}

@@ -10,16 +10,16 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from torchtraj.errors import StoreError
+from torchtraj.evaluation.layout import budget_of
+from torchtraj.evaluation.metric_table import values, view
 
-_BUDGET = re.compile(r"^budget_(\d+)$")
 _CELL = re.compile(r"^(?P<scenario>.+)__(?P<approximator>.+)__seed(?P<seed>\d+)$")
 
-#: what a curve can show: column of the table -> label
-CURVE_METRICS = {"success": "successes [% of test starts]", "reached": "reached 1e-3 [% of test starts]"}
+#: what a curve can show: its column in the curve table -> axis label (the curve view's percentages)
+CURVE_METRICS = {m.name: f"{m.heading} [{m.unit}]" for m in view("curve") if m.summary == "percent"}
 
 
 def scan_cells(study: Path | str) -> list[dict]:
@@ -48,15 +48,12 @@ def curve_table(study: Path | str, evaluation: str, cells: list[dict]) -> pd.Dat
         if not root.is_dir():
             continue
         for sub in sorted(root.iterdir()):
-            match = _BUDGET.match(sub.name)
-            if not match or not (sub / "summary.json").is_file():  # written last: the evaluation finished
+            budget = budget_of(sub.name)
+            if budget is None or not (sub / "summary.json").is_file():  # written last: the evaluation finished
                 continue
             table = pd.read_csv(sub / "per_trajectory.csv")
             rows.append({"scenario": record["scenario"], "approximator": record["approximator"],
-                         "seed": int(record["seed"]), "budget": int(match.group(1)), "n": len(table),
-                         "success": 100.0 * float(table["success"].mean()),
-                         "reached": 100.0 * float(table["reached"].mean()),
-                         "median_final_distance": float(np.nanmedian(table["final_distance"]))})
+                         "seed": int(record["seed"]), "budget": budget, **values("curve", table)})
     if not rows:
         raise StoreError(f"{study}: no learning-curve evaluations of {evaluation!r} (budget_<k> folders)")
     return pd.DataFrame(rows).sort_values(["approximator", "scenario", "budget", "seed"], ignore_index=True)

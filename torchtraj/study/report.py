@@ -17,19 +17,13 @@ import numpy as np
 import pandas as pd
 
 from torchtraj.errors import StoreError
+from torchtraj.evaluation.metric_table import view
 from torchtraj.evaluation.plots import plot_fig2, plot_fig3
 from torchtraj.io import atomic_write_bytes
 from torchtraj.study.curves import CURVE_METRICS, curve_summary, curve_table, plot_learning_curves, scan_cells
 
-#: per-run quantities of the comparison table: (column, how to reduce a run's table)
-RUN_METRICS = {
-    "successes": lambda t: float(t["success"].sum()),
-    "reached": lambda t: float(t["reached"].sum()),
-    "median final distance": lambda t: float(np.nanmedian(t["final_distance"])),
-    "median end-time ratio": lambda t: float(np.nanmedian(t["end_time_ratio"])),
-    "median NMSE": lambda t: float(np.nanmedian(t["nmse"])),
-    "median cost ratio": lambda t: float(np.nanmedian(t["cost_ratio"])),
-}
+#: per-run quantities of the comparison table (their headings are the columns)
+RUN_METRICS = view("report")
 
 
 def load_cells(study: Path) -> list[dict]:
@@ -46,9 +40,10 @@ def evaluation_table(study: Path, cell: str, evaluation: str) -> pd.DataFrame:
     return pd.read_csv(path)
 
 
-def run_metrics(table: pd.DataFrame) -> dict[str, float]:
-    """The comparison quantities of one evaluated run."""
-    return {name: fn(table) for name, fn in RUN_METRICS.items()}
+def run_metrics(table: pd.DataFrame, metrics: str = "report") -> dict:
+    """The comparison quantities of one evaluated run (``metrics``: a view of the metric table), by their
+    headings; counts of starts as floats (they are averaged over seeds), the number of starts as an int."""
+    return {m.heading: float(m.value(table)) if m.summary == "sum" else m.value(table) for m in view(metrics)}
 
 
 def comparison(study: Path, evaluation: str) -> pd.DataFrame:
@@ -122,10 +117,7 @@ def write_report(study: Path, figures: list[dict] | None = None, comparisons: li
         elif spec["kind"] == "fig3":
             tables = {label: evaluation_table(study, cell, ev) for label, (cell, ev) in spec["cells"].items()}
             path = plot_fig3(tables, study / f"{name}.png")
-            summary = pd.DataFrame([{"policy": label, "n": len(t), **run_metrics(t),
-                                     "median closest distance": float(np.nanmedian(t["final_distance"])),
-                                     "median end time [s]": float(np.nanmedian(t["end_time"]))}
-                                    for label, t in tables.items()])
+            summary = pd.DataFrame([{"policy": label, **run_metrics(t, "fig3")} for label, t in tables.items()])
             parts.append(f"## {name}\n\n![{name}]({path.name})\n\n" + _markdown(summary.round(4)))
         elif spec["kind"] == "curves":
             table = curve_table(study, spec["evaluation"], scan_cells(study))  # finished or not
