@@ -5,6 +5,8 @@ max over ``--calls`` calls after ``--warmup`` calls, of
 
 - ``library``: ``torchtraj.load_policy(run)(x)`` (validation, the approximator's mean, clipping);
 - ``exported``: ``torchtraj.exported.load_exported(file)(x)`` (input checks, the traced program);
+- ``exported fused``: the same for ``export(..., fused=True)`` (RBF exact GPs only: the law in seven
+  operations, :mod:`torchtraj.export_fused`);
 - ``controller``: ``Controller.step(x, dt)`` of the exported file (one state; hand-over included);
 - ``onnx``: an ONNX Runtime session on one thread (with the ``onnx`` extra installed);
 
@@ -87,6 +89,7 @@ def ocp_solve(run: Path, policy) -> dict:
 
 def bench_run(run: Path, folder: Path, calls: int, warmup: int, ocp: bool) -> list[dict]:
     import torchtraj
+    from torchtraj.errors import ExportError
     from torchtraj.exported import Controller, load_exported
 
     policy = torchtraj.load_policy(run)
@@ -100,6 +103,11 @@ def bench_run(run: Path, folder: Path, calls: int, warmup: int, ocp: bool) -> li
     one = batch[:1].clone()
     rows = []
     candidates = [("library", policy), ("exported", law)]
+    try:
+        candidates.append(("exported fused", load_exported(policy.export(folder / f"{run.name}_fused.pt2",
+                                                                           overwrite=True, fused=True))))
+    except ExportError as exc:
+        print(f"({name}: no fused export: {exc})")
     try:
         import onnxruntime as ort
 
@@ -151,9 +159,10 @@ def main(argv=None) -> None:
     for run_name in dict.fromkeys(r["run"] for r in rows):
         mine = {(r["what"], r["batch"]): r for r in rows if r["run"] == run_name}
         ocp = [r for r in rows if r["run"] == run_name and r["what"].startswith("OCP")]
-        if ocp and ("exported", "1") in mine:
-            ratio = ocp[0]["p50"] / mine[("exported", "1")]["p50"]
-            print(f"{run_name}: the warm OCP solve takes {ratio:,.0f}x the exported one-state median")
+        for what in ("exported", "exported fused"):
+            if ocp and (what, "1") in mine:
+                ratio = ocp[0]["p50"] / mine[(what, "1")]["p50"]
+                print(f"{run_name}: the warm OCP solve takes {ratio:,.0f}x the {what} one-state median")
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 

@@ -91,6 +91,40 @@ def test_every_backend_round_trips_to_1e_12_on_10000_states(policies, exported, 
     assert record["handover"] is not None and record["handover"]["joint_indices"] == [0]
 
 
+def test_the_fused_gp_export_agrees_with_the_library_to_its_tolerance(policies, tmp_path):
+    from torchtraj.export_fused import FUSED_TOLERANCE
+
+    policy = policies["gp"]
+    law = load_exported(policy.export(tmp_path / "fused.pt2", fused=True))
+    x = _states(policy)
+    expected, got = policy(x), law(x)
+    assert got.shape == (10_000, 1) and float((got - expected).abs().max()) <= FUSED_TOLERANCE
+    assert bool((expected.abs() == 1.0).any()) and torch.equal(got.abs() == 1.0, expected.abs() == 1.0)
+    assert float((law(x[:1]) - policy(x[:1])).abs().max()) <= FUSED_TOLERANCE
+    record = law.metadata
+    assert record["fused"] is True and record["library_agreement"]["tolerance"] == FUSED_TOLERANCE
+    assert record["library_agreement"]["probes_max_difference"] <= FUSED_TOLERANCE
+    # the file's program is the seven-operation law, not the library's replay
+    n_calls = sum(1 for node in law.program.graph.nodes if node.op == "call_function")
+    unfused = load_exported(policy.export(tmp_path / "unfused.pt2"))
+    assert n_calls < sum(1 for node in unfused.program.graph.nodes if node.op == "call_function")
+    assert unfused.metadata["fused"] is False
+
+
+@pytest.mark.parametrize("name", ["mc_dropout", "ensemble", "matern"])
+def test_the_fused_export_is_refused_for_another_backend_or_kernel(policies, tmp_path, name):
+    system = DoubleIntegrator()
+    if name == "matern":
+        approx = ExactGP(max_iter=5, kernel="matern52")
+        approx.fit(*_training_data())
+        policy = TrainedPolicy(approx, system, system.point_to_point())
+    else:
+        policy = policies[name]
+    with pytest.raises(ExportError, match="unfused"):
+        policy.export(tmp_path / "p.pt2", fused=True)
+    assert not (tmp_path / "p.pt2").exists()
+
+
 def test_the_mc_dropout_export_is_what_predict_mean_computes(policies, exported):
     # the fixed-mask MC mean by default, the dropout-free network with fast_mean: different functions
     x = _states(policies["mc_dropout"], n=50)

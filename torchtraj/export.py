@@ -147,17 +147,23 @@ def _check_out(out, overwrite: bool) -> Path:
 
 
 def export_policy(policy, out: str | os.PathLike, overwrite: bool = False, *, handover: bool = True,
-                  source: str | None = None) -> Path:
+                  source: str | None = None, fused: bool = False) -> Path:
     """Write ``policy`` (a :class:`~torchtraj.policy.TrainedPolicy`) to ``out`` as a torch-only
     export file (see the module docstring); returns the path.
 
     ``handover`` records the LQR-PI hand-over the evaluation would build (gains, radii, rules)
     for :class:`~torchtraj.exported.Controller`; ``source`` (e.g. the run directory) is recorded
-    as provenance.  :class:`ExportError` for an existing ``out`` without ``overwrite``, an
+    as provenance.  ``fused`` writes the RBF exact GP's law in seven operations
+    (:mod:`torchtraj.export_fused`: about twice as fast at one state, equal to the library's controls
+    to :data:`~torchtraj.export_fused.FUSED_TOLERANCE` instead of bit for bit; the file's probes are
+    then its own controls).  :class:`ExportError` for an existing ``out`` without ``overwrite``, an
     untrained approximator, an unbounded control box, or a program that does not reproduce the
     library's controls on the probes."""
+    from torchtraj.export_fused import FUSED_TOLERANCE, fused_law
+
     out = _check_out(out, overwrite)
-    module = policy_module(policy)
+    module = fused_law(policy_module(policy)) if fused else policy_module(policy)
+    tolerance = FUSED_TOLERANCE if fused else PROBE_TOLERANCE
     system, problem = policy.system, policy.problem
     n_x, n_u = system.n_x, system.n_u
     probes = probe_states(policy)
@@ -173,9 +179,9 @@ def export_policy(policy, out: str | os.PathLike, overwrite: bool = False, *, ha
     with torch.no_grad():
         got = program.module()(probes)
     error = float((got - expected).abs().max())
-    if not error <= PROBE_TOLERANCE:
+    if not error <= tolerance:
         raise ExportError(f"the exported program differs from the library's policy by {error:.3g} on the probe "
-                          f"states (tolerance {PROBE_TOLERANCE:g}); not written")
+                          f"states (tolerance {tolerance:g}); not written")
     record, why_not = _handover(policy, handover)
     approx = policy.approximator
     from torchtraj.systems import system_path
@@ -204,7 +210,9 @@ def export_policy(policy, out: str | os.PathLike, overwrite: bool = False, *, ha
         "u_goal": problem.u_goal.tolist(),
         "handover": record,
         "handover_unavailable": why_not,
-        "probes": {"x": probes.tolist(), "u": expected.tolist(), "tolerance": PROBE_TOLERANCE},
+        "probes": {"x": probes.tolist(), "u": (got if fused else expected).tolist(), "tolerance": PROBE_TOLERANCE},
+        "fused": bool(fused),
+        "library_agreement": {"probes_max_difference": error, "tolerance": tolerance},
         "digest": weights_digest(program_tensors(program)),
     }
     buffer = io.BytesIO()
