@@ -67,7 +67,7 @@ def test_the_console_script_prints_one_line_and_exits_2(tmp_path):
 def _parsers():
     cli = TorchTrajCLI(args=["fit", "--config", str(ROOT / "configs" / "double_integrator_gp.yaml")],
                        instantiate_only=True)
-    return cli.parser._subcommands_action._name_parser_map
+    return cli.subcommand_parsers
 
 
 def test_every_option_of_every_subcommand_has_a_help_line():

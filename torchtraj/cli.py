@@ -15,11 +15,17 @@ Each subcommand is a method of :class:`Workbench` (it fills LightningCLI's train
 is not Lightning's ``Trainer``); its arguments form the config, and ``fit`` adds the ``run``
 group (run directory, progress bar, logger, log level) and the approximator (``model``).  Old
 configs with a ``trainer:`` section still load (a deprecation warning names the new ``run:``).
-The methods only parse: the work is done by :mod:`torchtraj.experiment` (``fit``), the test-set
-generation, the evaluation, the study and the report.  The
-approximator (``model``), system, transcription (``solver``), strategies, filter and
-executor are chosen with ``class_path``/``init_args``; unknown keys and wrong types
-fail before any work starts.
+The methods only parse: the work is done by the composition root :mod:`torchtraj.experiment`
+(``fit``, ``make_testset``, ``evaluate_run``, ``export_run``), the learning curve, the study, the
+report and the robustness sweep.  The approximator (``model``), system, transcription
+(``solver``), strategies, filter and executor are chosen with ``class_path``/``init_args``;
+unknown keys and wrong types fail before any work starts.
+
+:class:`TorchTrajCLI` uses LightningCLI's public interface only.  LightningCLI's own subcommand
+runner (``run=True``) passes every subcommand a ``model`` (and a ``datamodule``), which only
+``fit`` has; so the CLI is a ``LightningCLI(run=False)`` that builds its subcommands with
+jsonargparse's public API in :meth:`TorchTrajCLI.setup_parser` and runs the chosen one itself
+(:meth:`TorchTrajCLI.run_subcommand`).  Logging is configured by :func:`main`.
 """
 
 from __future__ import annotations
@@ -39,13 +45,9 @@ import docstring_parser
 from jsonargparse import ActionConfigFile
 from lightning.pytorch.cli import LightningCLI
 
-from approximators import Approximator, DataFilter
-from torchtraj.learning.progress import ValidationSettings
-from torchtraj.learning.settings import StrategySimulation, Transcription
+from approximators import Approximator
 from torchtraj.runtime import configure_threads
 from torchtraj.simulation.handover import Handover
-from torchtraj.strategies import Strategy
-from torchtraj.systems import ControlSystem
 
 DESCRIPTION = """torchtraj: learn near-optimal state-feedback control policies from optimal trajectories.
 
@@ -83,28 +85,10 @@ class Workbench:
         self.seed = 0  # the run's seed: set from `seed_everything` by the CLI
         self.progress = progress
         self.logger = logger
-        # torchtraj's messages at log_level; other libraries' (fontTools, ...) from WARNING up
-        logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-        for name in ("torchtraj", "approximators"):
-            logging.getLogger(name).setLevel(getattr(logging, log_level.upper(), logging.INFO))
+        self.log_level = log_level  # applied by `main` (configure_logging)
+        self.config_text: str | None = None  # the resolved fit config, set by the CLI before `fit`
 
-    def fit(
-        self,
-        model: Approximator | None = None,
-        datamodule: None = None,
-        system: ControlSystem | None = None,
-        problem: dict | None = None,
-        solver: Transcription | None = None,
-        strategies: list[Strategy] | None = None,
-        data_filter: DataFilter | None = None,
-        budget: int = 30,
-        points_per_trajectory: int = 40,
-        point_spacing: Literal["uniform", "control"] = "uniform",
-        max_failures: int | None = None,
-        simulation: StrategySimulation | None = None,
-        handover: Handover | str | None = None,
-        validation: ValidationSettings | None = None,
-    ) -> Path:
+    def fit(self, model: Approximator | None = None, **kwargs) -> Path:
         """Run the learning loop (the paper's Fig. 1) into run.run_dir, resuming an interrupted run.
 
         Each attempt solves the optimal control problem from the next start state, adds the
@@ -115,53 +99,38 @@ class Workbench:
 
         Args:
             model: the approximator (``class_path``: ``approximators.ExactGP``, ``MCDropoutMLP``, ...).
-            system: the control system (``class_path``: ``torchtraj.systems.ManutecR3``, ...).
-            problem: overrides of the system's default point-to-point problem (keys of ``PointToPointProblem``).
-            solver: the transcription (``torchtraj.learning.HermiteSimpson``, ``Trapezoidal``, ``Radau``).
-            strategies: start-state strategies, taking turns in this order.
-            data_filter: training-data filter (default: the approximator's own).
-            budget: number of successful trajectories.
-            points_per_trajectory: data points per trajectory.
-            point_spacing: ``uniform`` in time (the paper) or ``control`` (denser where the control changes).
-            max_failures: failed solves tolerated before stopping (default: ``budget``).
-            simulation: integrator settings of the simulation and sensitivity strategies.
-            handover: the hand-over settings evaluations of this run use (a mapping or a YAML file,
-                e.g. ``configs/handover/manutec_r3_paper.yaml``; default: scaled to the system).
-            validation: evaluate the current policy every ``every`` attempts on the first ``limit``
-                starts of ``testset`` and log the success rate (off by default).
+            kwargs: the fit settings (:func:`torchtraj.experiment.fit_settings`: system, problem, solver,
+                strategies, budget, ...).
         """
         from tqdm.contrib.logging import logging_redirect_tqdm
 
-        from torchtraj import experiment
+        from torchtraj.experiment import fit, fit_settings
 
+        chosen = fit_settings(**kwargs)
         with logging_redirect_tqdm():  # log lines above the progress bar, not glued onto it
-            result = experiment.fit(system, model, strategies or [], self.run_dir, problem=problem, solver=solver,
-                                data_filter=data_filter, budget=budget,
-                                points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
-                                max_failures=max_failures, simulation=simulation, handover=handover,
-                                validation=validation, progress=self.progress, logger=self.logger,
-                                seed=self.seed, config_text=getattr(self, "config_text", None))
+            result = fit(chosen.pop("system"), model, chosen.pop("strategies") or [], self.run_dir,
+                         progress=self.progress, logger=self.logger, seed=self.seed, config_text=self.config_text,
+                         **chosen)
         print(f"{result.successes} successful trajectories in {result.attempts} attempts "
               f"({result.stopped_because}); run directory: {result.run_dir}")
         return result.run_dir
 
-
-    def testset(self, model: None = None, datamodule: None = None, **kwargs) -> Path:
+    def testset(self, **kwargs) -> Path:
         """Solve one of the paper's test sets of optimal trajectories into a trajectory store.
 
         distance_groups: n_per_group random starts at each distance 0.05, 0.1, ..., 0.3 from the
         problem's start; previous_work: n_total starts drawn as in the previous work.  Solves run in
         worker processes; rerunning skips the trajectories already stored.  The store is the
-        testset of `torchtraj evaluate`.
+        testset of `torchtraj evaluate`.  The transcription is ``solver`` (class_path/init_args) or
+        method, intervals, degree and ipopt_options.
         """
-        from torchtraj.ocp.testsets import generate_testset
+        from torchtraj.experiment import make_testset
 
-        store = generate_testset(**kwargs)
+        store = make_testset(**kwargs)
         print(f"{store}")
         return store.root
 
-
-    def evaluate(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
+    def evaluate(self, **kwargs) -> dict:
         """Simulate a learned policy in closed loop from every start of a stored test set.
 
         The policy is a run directory (its system, problem and hand-over come from run.json; pick an
@@ -169,15 +138,14 @@ class Workbench:
         Writes per_trajectory.csv, summary.json and the paper's figures (PNG and PDF) to out_dir and
         prints the overall success rate and distances.
         """
-        from torchtraj.evaluation import evaluate
+        from torchtraj.experiment import evaluate_run
 
-        summary = evaluate(**kwargs)
+        summary = evaluate_run(**kwargs)
         overall = summary.get("overall", {})
         print(json.dumps({k: overall[k] for k in list(overall)[:8]}, indent=1, default=str))
         return summary
 
-
-    def curve(self, model: None = None, datamodule: None = None, *, policy: Path, testset: Path,
+    def curve(self, *, policy: Path, testset: Path,
               budgets: list[int], out_dir: Path | None = None, handover: bool = False, limit: int | None = None,
               metric: Literal["success", "reached"] = "success", rtol: float = 1e-8, atol: float = 1e-9) -> Path:
         """Draw the learning curve of one run: success against the number of trajectories.
@@ -206,7 +174,7 @@ class Workbench:
         print(f"learning curve written to {path}")
         return path
 
-    def export(self, model: None = None, datamodule: None = None, *, policy: Path, out: Path,
+    def export(self, *, policy: Path, out: Path,
                overwrite: bool = False, attempt: int | None = None, budget: int | None = None) -> Path:
         """Export a run's learned policy as a file that runs with torch alone.
 
@@ -229,7 +197,7 @@ class Workbench:
         print(f"exported {policy} to {path}")
         return path
 
-    def forget_history(self, model: None = None, datamodule: None = None, *, run_dir: Path) -> list[str]:
+    def forget_history(self, *, run_dir: Path) -> list[str]:
         """Let a run continue without the per-attempt approximators it no longer has.
 
         A run directory kept or copied without its approximators/ folder (large; results/ keeps
@@ -247,21 +215,32 @@ class Workbench:
                                                                               if gone else ""))
         return gone
 
-    def study(self, model: None = None, datamodule: None = None, **kwargs) -> list:
+    def study(self, **kwargs) -> list:
         """Run a grid of learning runs (scenario x approximator x seed) and evaluate each.
 
         Cells run through an executor (serial, process or ray) and resume where they stopped; with
         budgets each run is also evaluated after its k-th trajectory (learning curves).  Summarise
-        the study with `torchtraj report`.
+        the study with `torchtraj report`.  If any cell fails, the command ends with an error (a
+        non-zero exit) naming the failed cells; their errors are in OUT/cells.json.
         """
+        from torchtraj.errors import CellsFailedError
         from torchtraj.study import run_study
 
         records = run_study(**kwargs)
         failed = [r["name"] for r in records if "error" in r]
         print(f"{len(records)} cells finished, {len(failed)} failed {failed if failed else ''}")
+        if failed:
+            out = kwargs.get("out") or inspect.signature(run_study).parameters["out"].default
+            index = Path(out) / "cells.json"
+            first = next(r for r in records if "error" in r)
+            reason = str(first["error"]).strip().splitlines()
+            raise CellsFailedError(f"{len(failed)} of {len(records)} cells of the study failed: "
+                                   f"{', '.join(failed[:10])}{' ...' if len(failed) > 10 else ''}; their errors are "
+                                   f"in {index} (the first: {reason[0] if reason else '?'}); the other cells "
+                                   "finished, and the study continues where it stopped when run again", records)
         return records
 
-    def report(self, model: None = None, datamodule: None = None, **kwargs) -> Path:
+    def report(self, **kwargs) -> Path:
         """Write a study's tables (report.md) and figures (Fig. 2, Fig. 3, learning curves).
 
         Reads the per-trajectory tables of every cell of a study directory made by `torchtraj
@@ -273,7 +252,7 @@ class Workbench:
         print(f"report written to {path}")
         return path
 
-    def robustness(self, model: None = None, datamodule: None = None, **kwargs) -> dict:
+    def robustness(self, **kwargs) -> dict:
         """Sweep one perturbation's magnitude for one or several policies on the same test-set starts.
 
         The perturbation is the plant (another load mass, link scale, friction: a system by class_path
@@ -326,25 +305,33 @@ class TorchTrajCLI(LightningCLI):
     """LightningCLI with torchtraj's subcommands; ``fit`` has the ``run`` group and an approximator
     in the ``model`` slot, the other subcommands only their own arguments.
 
-    ``instantiate_only=True`` parses and instantiates everything (so a config is checked)
-    without running the subcommand.
+    ``TorchTrajCLI(args)`` parses, instantiates and runs the subcommand; ``run=False`` (or
+    ``instantiate_only=True``) parses and instantiates everything (so a config is checked) without
+    running it: :meth:`run_subcommand` runs it then.
     """
 
     def __init__(self, args=None, run: bool = True, instantiate_only: bool = False):
-        self.instantiate_only = instantiate_only
-        self._building: str | None = None
         from torchtraj.strict_yaml import check_config_args
 
         check_config_args(sys.argv[1:] if args is None else args)  # UTF-8, no key twice: naming file and key
         args = self._old_trainer_options(args)
-        self._argv = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
+        self.command_line = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
+        self.subcommand_parsers: dict = {}  # subcommand -> its parser
+        self.subcommand_arguments: dict[str, list[str]] = {}  # subcommand -> the arguments its method takes
         kwargs = {"prog": "torchtraj", "description": DESCRIPTION,
                   "formatter_class": argparse.RawDescriptionHelpFormatter}
         for name in self.subcommands():
             kwargs[name] = {"description": _description(getattr(Workbench, name)),
                             "formatter_class": argparse.RawDescriptionHelpFormatter}
+        # run=False: LightningCLI parses and instantiates; the subcommand is run here, without the
+        # model argument LightningCLI's runner would pass (see setup_parser)
         super().__init__(trainer_class=Workbench, save_config_callback=None, seed_everything_default=0,
-                         auto_configure_optimizers=False, args=args, run=run, parser_kwargs=kwargs)
+                         auto_configure_optimizers=False, load_from_checkpoint_support=False, args=args,
+                         run=False, parser_kwargs=kwargs)
+        self.subcommand = self.config["subcommand"]  # None during LightningCLI's __init__, which runs it otherwise
+        self.result = None
+        if run and not instantiate_only:
+            self.run_subcommand()
 
     @staticmethod
     def _old_trainer_options(args):
@@ -364,8 +351,10 @@ class TorchTrajCLI(LightningCLI):
 
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
-        return {name: {"model", "datamodule"} for name in ("fit", "evaluate", "curve", "testset", "study",
-                                                                   "report", "export", "forget_history", "robustness")}
+        """The subcommands (methods of :class:`Workbench`) and the arguments of each method that are not
+        read from its signature: fit's approximator fills LightningCLI's model slot."""
+        return {"fit": {"model"}, **{name: set() for name in ("evaluate", "curve", "testset", "study", "report",
+                                                              "export", "forget_history", "robustness")}}
 
     def init_parser(self, **kwargs):
         import lightning.pytorch as pl
@@ -375,37 +364,57 @@ class TorchTrajCLI(LightningCLI):
         parser.add_argument("-c", "--config", action=ConfigFileOrName,
                             help="a YAML config file, or the name of one shipped with torchtraj (`torchtraj configs "
                                  "list`, e.g. manutec_r3_fast); repeatable, later ones override earlier ones")
-        if self._building is None:  # the main parser: `torchtraj --version`
-            from torchtraj.version import __version__
-
-            parser.add_argument("--version", action="version", version=f"torchtraj {__version__}",
-                                help="print torchtraj's version and exit")
         return parser
 
-    def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
-        self._building = subcommand
-        try:
-            return super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
-        finally:
-            self._building = None
+    def setup_parser(self, add_subcommands: bool, main_kwargs: dict, subparser_kwargs: dict) -> None:
+        """The main parser and one parser per subcommand, with jsonargparse's public API.
 
-    def add_default_arguments_to_parser(self, parser) -> None:
-        if self._building == "fit":  # the other subcommands take their seeds as their own arguments
-            super().add_default_arguments_to_parser(parser)
+        LightningCLI's own subcommand parsers (``run=True``) cannot express a subcommand without a
+        model: its runner calls every subcommand's method with ``model=`` (and ``datamodule=``).  So
+        torchtraj always builds its subcommands here, whatever ``add_subcommands`` says: ``fit`` gets
+        LightningCLI's default and core arguments (``seed_everything``; ``run``, ``model``), every
+        subcommand :meth:`add_arguments_to_parser` and its method's arguments
+        (``ArgumentParser.add_method_arguments``, which follows ``**kwargs`` into the composition root).
+        """
+        from torchtraj.version import __version__
+
+        self.parser = self.init_parser(**main_kwargs)
+        self.parser.add_argument("--version", action="version", version=f"torchtraj {__version__}",
+                                 help="print torchtraj's version and exit")
+        # LightningCLI(run=False) seeds from the main parser's seed_everything before instantiating:
+        # False (no seeding) here; fit seeds from its own in before_instantiate_classes
+        self.parser.add_argument("--seed_everything", type=bool | int, default=False, help=argparse.SUPPRESS)
+        subcommands = self.parser.add_subcommands()
+        for name, skip in self.subcommands().items():
+            parser = self.init_parser(**subparser_kwargs.get(name, {}))
+            if name == "fit":
+                self.add_default_arguments_to_parser(parser)
+                self.add_core_arguments_to_parser(parser)
+            self.add_arguments_to_parser(parser)
+            added = parser.add_method_arguments(self.trainer_class, name, skip=set(skip))
+            self.subcommand_arguments[name] = [*added, *sorted(skip)]
+            self.subcommand_parsers[name] = parser
+            summary = docstring_parser.parse(inspect.getdoc(getattr(self.trainer_class, name)) or "")
+            subcommands.add_subcommand(name, parser, help=summary.short_description)
+
+    def parse_arguments(self, parser, args) -> None:
+        super().parse_arguments(parser, args)
+        if self.config.get("seed_everything") is not False:
+            parser.error("--seed_everything goes after the subcommand: torchtraj fit --seed_everything N ...")
 
     def add_core_arguments_to_parser(self, parser) -> None:
-        if self._building != "fit":
-            return
+        """fit's core arguments: the ``run`` group (the trainer slot) and the approximator (the model slot)."""
         parser.add_class_arguments(Workbench, "run", instantiate=False, sub_configs=True)
         parser.add_subclass_arguments(Approximator, "model", required=False, fail_untyped=False)
         # the name of the run group before 0.2.0; read, with a FutureWarning, never advertised
         parser.add_argument("--trainer", type=dict | None, default=None, help=argparse.SUPPRESS)
 
     def before_instantiate_classes(self) -> None:
-        self._resolve_references()
-        if self.subcommand == "evaluate":
+        name = self.config["subcommand"]
+        self._resolve_references(name)
+        if name == "evaluate":
             self._beside_the_default_evaluation()
-        if self.subcommand != "fit":
+        if name != "fit":
             return
         config = self.config["fit"]
         old = config.get("trainer")
@@ -422,12 +431,27 @@ class TorchTrajCLI(LightningCLI):
                 config["run"][key] = value
         if "trainer" in config:
             del config["trainer"]
+        self._seed_the_run(config)
+
+    @staticmethod
+    def _seed_the_run(config) -> None:
+        """fit's ``seed_everything`` (True: Lightning's choice) seeds the global RNGs and reaches the
+        approximator's own ``seed``, as in a study cell; False seeds nothing."""
+        from lightning.fabric.utilities.seed import seed_everything
+
+        seed = config.get("seed_everything")
+        if seed is False:
+            return
+        seed = config["seed_everything"] = seed_everything(None if seed is True else seed, workers=True)
+        init_args = getattr(config.get("model"), "init_args", None)
+        if init_args is not None and "seed" in init_args:
+            init_args.seed = int(seed)
 
     def _beside_the_default_evaluation(self) -> None:
         """``evaluate --budget K`` (or ``--attempt N``) without ``--out_dir`` on the command line writes to
         ``<out_dir>_budget_K`` (``_attempt_N``) beside the config's evaluation, not over it."""
         config = self.config["evaluate"]
-        if any(a == "--out_dir" or str(a).startswith("--out_dir=") for a in self._argv):
+        if any(a == "--out_dir" or str(a).startswith("--out_dir=") for a in self.command_line):
             return
         for key in ("budget", "attempt"):
             if config.get(key) is not None:
@@ -439,16 +463,16 @@ class TorchTrajCLI(LightningCLI):
     #: resolved, as the settings themselves, in RUN_DIR/config.yaml)
     REFERENCES = {"fit": ("handover",), "evaluate": ("handover_settings",)}
 
-    def _resolve_references(self) -> None:
+    def _resolve_references(self, name: str) -> None:
         """Each settings file a config names, looked up next to the configs given (the latest first),
         in the working directory and among the shipped configs (:func:`torchtraj.configfiles.resolve_reference`)."""
         from torchtraj.configfiles import resolve_reference
         from torchtraj.errors import ConfigError
         from torchtraj.simulation.handover import read_settings_file
 
-        config = self.config[self.subcommand]
+        config = self.config[name]
         bases = [Path(getattr(p, "absolute", p)).parent for p in reversed(config.get("config") or [])]
-        for key in self.REFERENCES.get(self.subcommand, ()):
+        for key in self.REFERENCES.get(name, ()):
             value = config.get(key)
             if not isinstance(value, (str, Path)):
                 continue
@@ -456,54 +480,68 @@ class TorchTrajCLI(LightningCLI):
             if found is None:
                 raise ConfigError(f"{key}: {value} does not exist (looked next to the config, in the working "
                                   "directory and among the configs shipped with torchtraj)")
-            if self.subcommand == "fit":  # the settings themselves: config.yaml replays from anywhere
+            if name == "fit":  # the settings themselves: config.yaml replays from anywhere
                 from jsonargparse import Namespace
 
                 config[key] = Namespace(**Handover.from_dict(read_settings_file(found)).to_dict())
             else:
                 config[key] = str(found)
 
-    def instantiate_trainer(self, **kwargs):
-        run = self._get(self.config_init, "run", default=None) if self.subcommand == "fit" else None
-        bench = Workbench(**{**dict(run or {}), **kwargs})
-        seed = self._get(self.config, "seed_everything", default=None)
-        bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
-        return bench
-
     def instantiate_classes(self) -> None:
-        # jsonargparse reports a settings class that refuses its values (a ConfigError from its own
-        # checks) as a ValueError of the union type; raise the settings' own error
-        if self.subcommand == "fit":  # the run's seed reaches the approximator, as in a study cell
-            seed = self._get(self.config, "seed_everything", default=None)
-            model = self._get(self.config, "model", default=None)
-            init_args = getattr(model, "init_args", None)
-            if seed is not None and not isinstance(seed, bool) and init_args is not None and "seed" in init_args:
-                init_args.seed = int(seed)
         try:
-            super().instantiate_classes()
+            self.config_init = self.parser.instantiate(self.config)
         except (ValueError, TypeError) as exc:
+            # jsonargparse reports a settings class that refuses its values (a ConfigError from its own
+            # checks) as a ValueError of the union type; raise the settings' own error
             cause = _typed_cause(exc)
             if cause is None:
                 raise
             raise type(cause)(str(cause)) from exc
+        settings = self.config_init[self.config["subcommand"]]
+        self.model = settings.get("model")  # fit's approximator
+        self.datamodule = None
+        self.trainer = self.instantiate_trainer()
 
-    def _set_seed(self) -> None:
-        if self.subcommand == "fit":
-            super()._set_seed()
+    def instantiate_trainer(self, **kwargs) -> Workbench:
+        """The :class:`Workbench` of the run settings (fit's ``run`` group) and fit's seed."""
+        settings = self.config_init[self.config["subcommand"]]
+        bench = Workbench(**{**dict(settings.get("run") or {}), **kwargs})
+        seed = settings.get("seed_everything")
+        bench.seed = 0 if seed is None or isinstance(seed, bool) else int(seed)
+        return bench
 
-    def _run_subcommand(self, subcommand: str) -> None:
-        if not self.instantiate_only:
-            super()._run_subcommand(subcommand)
+    def run_subcommand(self):
+        """Call the subcommand's :class:`Workbench` method with its instantiated arguments, between the
+        ``before_<subcommand>`` and ``after_<subcommand>`` hooks (as LightningCLI does); returns its result."""
+        name = self.subcommand
+        before, after = getattr(self, f"before_{name}", None), getattr(self, f"after_{name}", None)
+        if callable(before):
+            before()
+        settings = self.config_init[name]
+        self.result = getattr(self.trainer, name)(**{key: settings[key] for key in self.subcommand_arguments[name]
+                                                     if key in settings})
+        if callable(after):
+            after()
+        return self.result
 
     def before_fit(self) -> None:
         # the resolved fit config: `torchtraj fit --config run_dir/config.yaml` repeats the run; the loop
         # writes it into the run directory only after checking the settings and the directory
-        self.trainer.config_text = self._parser("fit").dump(self.config["fit"], skip_none=False)
+        self.trainer.config_text = self.subcommand_parsers["fit"].dump(self.config["fit"], skip_none=False)
+
+
+def configure_logging(level: str = "INFO") -> None:
+    """torchtraj's (and the approximators') messages at ``level`` (DEBUG, INFO, WARNING, ...), other
+    libraries' (fontTools, ...) from WARNING up, with time and logger name."""
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    for name in ("torchtraj", "approximators"):
+        logging.getLogger(name).setLevel(getattr(logging, str(level).upper(), logging.INFO))
 
 
 def main(args=None) -> None:
     """The command line (the console script is :func:`torchtraj.console.main`, which applies the
-    thread settings before torch loads)."""
+    thread settings before torch loads): parse and check the config, configure logging at the run's
+    ``log_level``, run the subcommand."""
     configure_threads()
     argv = sys.argv[1:] if args is None else list(args)
     if argv[:1] == ["configs"]:  # the shipped configurations: not a LightningCLI subcommand
@@ -511,7 +549,9 @@ def main(args=None) -> None:
 
         configs_main(argv[1:])
         return
-    TorchTrajCLI(args=args)
+    cli = TorchTrajCLI(args=args, run=False)
+    configure_logging(cli.trainer.log_level)
+    cli.run_subcommand()
 
 
 @contextlib.contextmanager

@@ -28,6 +28,7 @@ from torchtraj.learning.settings import HermiteSimpson, StrategySimulation, Tran
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.parallel import ExecutorSpec
 from torchtraj.problem import PointToPointProblem
+from torchtraj.simulation import Policy
 from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Strategy
 from torchtraj.strict_yaml import read_yaml
@@ -139,35 +140,81 @@ def _checked_validation(validation: ValidationSettings | dict | None, system: Co
 
 
 def make_testset(
-    system: ControlSystem | str | dict,
-    out: str | Path,
+    system: ControlSystem | str | dict = "manutec_r3",
+    out: str | Path = Path("data/cache/testsets/distance_groups"),
     name: str = "distance_groups",
     *,
+    design: str | None = None,
     n_per_group: int = 50,
     n_total: int = 200,
     seed: int = 0,
+    system_config: dict | None = None,
     solver: Transcription | None = None,
     executor: ExecutorSpec = "process",
     workers: int | None = None,
     progress: bool = True,
+    **transcription,
 ) -> TrajectoryStore:
     """Solve one of the paper's test sets (``distance_groups`` or ``previous_work``) for ``system``
-    into the trajectory store at ``out`` (resumable); the worker processes rebuild the system from
-    its class path, so a system of the user's module must be importable there (``PYTHONPATH``)."""
+    into the trajectory store at ``out`` (resumable; ``torchtraj testset`` is this function).
+
+    The worker processes rebuild the system from its name or class path, so a system of the user's
+    module must be importable there (``PYTHONPATH``).  The store records the system as given: an
+    instance (or ``{class_path, init_args}``) by its class path and ``config()``, a name by that
+    name and ``system_config``; a store made with other settings is refused, not mixed.
+
+    Args:
+        system: the control system: an instance, ``{class_path, init_args}``, an alias
+            (``manutec_r3``) or a class path (``mypkg.MyArm``, importable in the worker processes too).
+        out: the trajectory-store directory.
+        name: the set's name (the prefix of its keys); also its design unless ``design`` is given.
+        design: how the starts are drawn: ``distance_groups`` (starts at distances 0.05, ..., 0.3
+            from the problem's start) or ``previous_work`` (starts drawn as in the previous work);
+            default: ``name``.  A report set is the same design under another name and seed.
+        n_per_group: starts per distance group (``distance_groups``).
+        n_total: number of starts (``previous_work``).
+        seed: seed of the start states' draw.
+        system_config: constructor arguments of a system given by name.
+        solver: the transcription (``torchtraj.learning.HermiteSimpson``, ``Trapezoidal``, ``Radau``;
+            default ``HermiteSimpson()``); or give it as ``method``, ``intervals``, ``degree`` and
+            ``ipopt_options``, as the test-set configs do.
+        executor: how solves run side by side: ``serial``, ``process`` or ``ray`` (or class_path/init_args).
+        workers: worker processes (default: one per CPU).
+        progress: show a progress bar.
+        transcription: the transcription as test-set configs spell it (``method``, ``intervals``,
+            ``degree``, ``ipopt_options`` of :func:`torchtraj.ocp.testsets.generate_testset`), instead of ``solver``.
+    """
     from torchtraj.ocp.testsets import generate_testset
 
-    solver = solver or HermiteSimpson()
-    return generate_testset(name=name, out=Path(out), n_per_group=n_per_group, n_total=n_total, seed=seed,
-                            system=as_system(system), method=solver.method, intervals=solver.intervals,
-                            degree=solver.degree, ipopt_options=solver.ipopt_options or None,
-                            executor=executor, workers=workers, progress=progress)
+    if solver is not None:
+        if transcription:
+            raise ConfigError(f"the transcription is given twice: as solver and as {sorted(transcription)}; "
+                              "give one of them")
+        transcription = dict(method=solver.method, intervals=solver.intervals, degree=solver.degree,
+                             ipopt_options=solver.ipopt_options or None)
+    if isinstance(system, dict):  # class_path/init_args: recorded as an instance is
+        system = as_system(system, **dict(system_config or {}))
+        system_config = None
+    return generate_testset(name=name, out=Path(out), design=design, n_per_group=n_per_group, n_total=n_total,
+                            seed=seed, system=system, system_config=system_config, executor=executor,
+                            workers=workers, progress=progress, **transcription)
 
 
-def evaluate_run(policy, testset, out_dir, **settings) -> dict:
-    """Evaluate ``policy`` (a run directory: its system, problem and hand-over come from ``run.json``;
-    or a Policy / approximator / entry point with ``system=``) on the stored ``testset``; writes the
-    table, the summary and the figures to ``out_dir``.  ``settings``: those of
-    :func:`torchtraj.evaluation.evaluate`."""
+def evaluate_run(policy: str | Policy, testset: Path | str, out_dir: Path | str = Path("evaluation"),
+                 **settings) -> dict:
+    """Evaluate ``policy`` on the stored ``testset`` and write the table, the summary and the
+    figures to ``out_dir`` (``torchtraj evaluate`` is this function); returns the summary.
+
+    Args:
+        policy: a run directory (its system, problem and hand-over come from ``run.json``; pick an
+            earlier approximator with ``attempt`` or ``budget``), an entry point
+            ``package.module:name`` (a Policy, an approximator with ``predict_mean``, a trained
+            policy or a factory of one, with ``system``) or a Policy.
+        testset: a trajectory-store directory (e.g. from ``torchtraj testset``).
+        out_dir: where ``per_trajectory.csv``, ``summary.json`` and the figures go.
+        settings: the evaluation's settings (those of :func:`torchtraj.evaluation.evaluate`:
+            ``handover``, ``system``, ``limit``, ``rtol``, ...).
+    """
     from torchtraj.evaluation import evaluate
 
     return evaluate(policy, testset, out_dir, **settings)
@@ -216,7 +263,24 @@ def fit_settings(
     validation: ValidationSettings | None = None,
 ) -> dict:
     """The settings of a fit config besides ``model``, ``run`` and ``seed_everything`` (the schema
-    :func:`load_fit_config` parses; the arguments of :func:`fit`)."""
+    :func:`load_fit_config` and ``torchtraj fit`` parse; the arguments of :func:`fit`).
+
+    Args:
+        system: the control system (``class_path``: ``torchtraj.systems.ManutecR3``, ...).
+        problem: overrides of the system's default point-to-point problem (keys of ``PointToPointProblem``).
+        solver: the transcription (``torchtraj.learning.HermiteSimpson``, ``Trapezoidal``, ``Radau``).
+        strategies: start-state strategies, taking turns in this order.
+        data_filter: training-data filter (default: the approximator's own).
+        budget: number of successful trajectories.
+        points_per_trajectory: data points per trajectory.
+        point_spacing: ``uniform`` in time (the paper) or ``control`` (denser where the control changes).
+        max_failures: failed solves tolerated before stopping (default: ``budget``).
+        simulation: integrator settings of the simulation and sensitivity strategies.
+        handover: the hand-over settings evaluations of this run use (a mapping or a YAML file,
+            e.g. ``configs/handover/manutec_r3_paper.yaml``; default: scaled to the system).
+        validation: evaluate the current policy every ``every`` attempts on the first ``limit``
+            starts of ``testset`` and log the success rate (off by default).
+    """
     return dict(system=system, problem=problem, solver=solver, strategies=strategies, data_filter=data_filter,
                 budget=budget, points_per_trajectory=points_per_trajectory, point_spacing=point_spacing,
                 max_failures=max_failures, simulation=simulation, handover=handover, validation=validation)
