@@ -313,6 +313,9 @@ def test_the_export_subcommand_writes_the_run_s_policy(run, tmp_path, capsys):
     main(["export", "--policy", str(run), "--out", str(out), "--overwrite", "true", "--attempt", "0"])
     first = torchtraj.load_policy(run, 0)
     assert float((load_exported(out)(x) - first(x)).abs().max()) <= 1e-12
+    main(["export", "--policy", str(run), "--out", str(out), "--overwrite", "true", "--fused", "true"])
+    fused = load_exported(out)
+    assert fused.metadata["fused"] is True and float((fused(x) - policy(x)).abs().max()) <= 1e-10
 
 
 def test_a_run_without_a_trained_approximator_is_refused(run, tmp_path):

@@ -174,8 +174,8 @@ class Workbench:
         print(f"learning curve written to {path}")
         return path
 
-    def export(self, *, policy: Path, out: Path,
-               overwrite: bool = False, attempt: int | None = None, budget: int | None = None) -> Path:
+    def export(self, *, policy: Path, out: Path, overwrite: bool = False, attempt: int | None = None,
+               budget: int | None = None, fused: bool = False) -> Path:
         """Export a run's learned policy as a file that runs with torch alone.
 
         The file (a torch.export program with a JSON record) computes u = clip(mean(x)) for states
@@ -190,10 +190,12 @@ class Workbench:
             overwrite: replace out if it exists.
             attempt: export the approximator after this (0-based) attempt instead of the last.
             budget: export the approximator after the attempt that completed budget successful trajectories.
+            fused: an exact GP with an RBF kernel in seven operations (about twice as fast at one
+                state; equal to the library's controls to 1e-10 instead of bit for bit).
         """
         from torchtraj.experiment import export_run
 
-        path = export_run(policy, out, overwrite, attempt=attempt, budget=budget)
+        path = export_run(policy, out, overwrite, attempt=attempt, budget=budget, fused=fused)
         print(f"exported {policy} to {path}")
         return path
 

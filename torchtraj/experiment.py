@@ -221,9 +221,10 @@ def evaluate_run(policy: str | Policy, testset: Path | str, out_dir: Path | str 
 
 
 def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = None,
-               budget: int | None = None) -> Path:
+               budget: int | None = None, fused: bool = False) -> Path:
     """Export the policy of the run directory ``policy`` (after ``attempt`` or ``budget``, default its
-    last) to the torch-only file ``out`` (:func:`torchtraj.export.export_policy`); returns the path.
+    last) to the torch-only file ``out`` (:func:`torchtraj.export.export_policy`; ``fused``: the RBF
+    exact GP's law in seven operations); returns the path.
 
     An :class:`~torchtraj.errors.ExportError` for a run without a trained approximator, an
     unbounded control box or an existing ``out`` without ``overwrite``."""
@@ -244,7 +245,7 @@ def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = No
         trained = load_policy(run.root, attempt, budget=budget)
     except StoreError as exc:
         raise ExportError(f"{run.root}: no trained approximator to export ({exc})") from exc
-    return export_policy(trained, out, overwrite, source=str(run.root))
+    return export_policy(trained, out, overwrite, source=str(run.root), fused=fused)
 
 
 # --- configs: the objects of a fit config, without the command line ------------------------
