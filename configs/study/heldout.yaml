@@ -31,5 +31,10 @@ evaluations:   # the report sets only (the selection-set figures at 30 come from
     handover: true
     exit_distance: joints
     n_plot: 0
+  previous_work_report_fast_integral:  # the same with the faster integral action (the hand-over lever of
+    testset: data/cache/testsets/previous_work_report   # configs/handover/manutec_r3_fast_integral.yaml)
+    handover: true
+    handover_settings: configs/handover/manutec_r3_fast_integral.yaml
+    n_plot: 0
 executor: process
 workers: 2
