@@ -137,10 +137,6 @@ def _skipped(tree: ast.AST) -> set[int]:
     return skip
 
 
-#: lists in files another session is editing, to read the table once it has committed them
-_PENDING = {("torchtraj/cli.py", frozenset({"n", "success", "reached", "median_final_distance"}))}
-
-
 def test_no_other_module_lists_metric_names():
     words = _metric_words()
     found = []
@@ -150,7 +146,6 @@ def test_no_other_module_lists_metric_names():
         tree = ast.parse(path.read_text())
         skip = _skipped(tree)
         found += [f"{path.relative_to(ROOT)}:{node.lineno} {sorted(hit)}" for node in ast.walk(tree)
-                  if id(node) not in skip and len(hit := _listed(node, words)) >= 2
-                  and (str(path.relative_to(ROOT)), frozenset(hit)) not in _PENDING]
+                  if id(node) not in skip and len(hit := _listed(node, words)) >= 2]
     assert not found, "metric names listed outside torchtraj/evaluation/metric_table.py:\n" + "\n".join(found)
     assert _listed(ast.parse('("successes", "median NMSE")').body[0].value, words)  # the scan sees a list

@@ -151,7 +151,7 @@ class Workbench:
         """Draw the learning curve of one run: success against the number of trajectories.
 
         For each budget k the approximator the run held after its k-th successful trajectory is
-        evaluated on the test set (nothing is retrained) into out_dir/budget_k; the curve is
+        evaluated on the test set (nothing is retrained) into out_dir/budget_<k> (budget_005); the curve is
         written as learning_curve.png, .pdf and .csv in out_dir (default: RUN_DIR/learning_curve).
         Evaluations already there are reused.
 
@@ -170,7 +170,7 @@ class Workbench:
 
         table, path = learning_curve(policy, testset, budgets, out_dir, handover=handover, metric=metric,
                                      limit=limit, rtol=rtol, atol=atol)
-        print(table[["budget", "n", "success", "reached", "median_final_distance"]].to_string(index=False))
+        print(table.drop(columns=["scenario", "approximator", "seed"]).to_string(index=False))  # budget, metrics
         print(f"learning curve written to {path}")
         return path
 
