@@ -116,3 +116,15 @@ def test_ray_order_state_and_per_item_failures(ray_instance):
         else:
             assert result[0] == item + 10 and result[2] == 1
     assert ray_instance.is_initialized()  # the executor leaves an instance it did not start running
+
+
+def _environment(item: str) -> str | None:
+    return os.environ.get(item)
+
+
+def test_ray_runtime_env_reaches_the_actors(ray_instance):
+    """On an instance it did not start, the executor gives each actor the runtime environment
+    (the job's when it connects itself: tests/test_study.py's Ray study)."""
+    executor = RayExecutor(workers=2, runtime_env={"env_vars": {"TORCHTRAJ_RAY_PROBE": "shared"}})
+    assert run_tasks(_environment, ["TORCHTRAJ_RAY_PROBE"] * 3, executor) == ["shared"] * 3
+    assert run_tasks(_environment, ["TORCHTRAJ_RAY_PROBE"], RayExecutor(workers=1)) == [None]

@@ -3,11 +3,13 @@
 import csv
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 import yaml
 
 from tests.figures import bar_heights, box_count, saved_figures  # noqa: F401 (fixture)
@@ -39,16 +41,23 @@ def markdown_tables(text: str) -> list[pd.DataFrame]:
     return tables
 
 
-def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path, saved_figures):  # noqa: F811
-    testset = tmp_path / "testset"
-    generate_testset(name="distance_groups", out=testset, n_per_group=1, system="double_integrator",
-                     intervals=20, executor="serial", progress=False)
+def tiny_study(tmp_path: Path, testset: bool = True) -> dict:
+    """configs/study/tiny.yaml into ``tmp_path/study`` on a test set of one start per distance group
+    (``tmp_path/testset``, made unless ``testset`` is false); its config paths as written there
+    (relative to the repository root)."""
+    if testset:
+        generate_testset(name="distance_groups", out=tmp_path / "testset", n_per_group=1, system="double_integrator",
+                         intervals=20, executor="serial", progress=False)
     study_cfg = yaml.safe_load((CONFIGS / "study" / "tiny.yaml").read_text())
     study_cfg.update(out=tmp_path / "study")
-    study_cfg["evaluations"]["distance_groups"]["testset"] = str(testset)
-    study_cfg["base_configs"] = {k: str(CONFIGS.parent / v) for k, v in study_cfg["base_configs"].items()}
-    study_cfg["scenarios"] = {k: str(CONFIGS.parent / v) for k, v in study_cfg["scenarios"].items()}
+    study_cfg["evaluations"]["distance_groups"]["testset"] = str(tmp_path / "testset")
+    return study_cfg
 
+
+def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path, saved_figures):  # noqa: F811
+    study_cfg = tiny_study(tmp_path)
+    for group in ("base_configs", "scenarios"):
+        study_cfg[group] = {k: str(ROOT / v) for k, v in study_cfg[group].items()}
     records = run_study(**study_cfg)
     names = sorted(r["name"] for r in records)
     assert names == ["full__gp__seed0", "full__mc_dropout__seed0", "noSim__gp__seed0", "noSim__mc_dropout__seed0"]
@@ -101,6 +110,73 @@ def test_tiny_grid_runs_side_by_side_resumes_and_reports(tmp_path, saved_figures
     assert bar_heights(saved_figures["fig2_scenarios.png"].axes[0]) == [
         *successes["full__gp__seed0"].groupby("group", sort=False)["success"].sum(),
         *successes["noSim__gp__seed0"].groupby("group", sort=False)["success"].sum()]
+
+
+class _Recorder:
+    """An executor that records the tasks it is given and runs none."""
+
+    def __init__(self):
+        self.tasks = []
+
+    def map(self, task, items, on_result, **kwargs):
+        self.tasks += list(items)
+
+
+def test_a_studys_paths_are_absolute_before_its_cells_are_dispatched(tmp_path, monkeypatch):
+    """Relative paths (the study directory, configs, test sets, hand-over settings) reach the workers
+    absolute, from the repository root and from another directory (the shipped configs then)."""
+    monkeypatch.chdir(tmp_path)
+    study_cfg = tiny_study(Path("."), testset=False)
+    study_cfg["evaluations"]["lqr"] = {"testset": "testset", "handover": True,
+                                       "handover_settings": "configs/handover/manutec_r3_paper.yaml"}
+    for cwd in (ROOT, tmp_path):
+        monkeypatch.chdir(cwd)
+        recorder = _Recorder()
+        run_study(**{**study_cfg, "out": os.path.relpath(tmp_path / "study"), "executor": recorder})
+        assert len(recorder.tasks) == 4
+        for task in recorder.tasks:
+            assert task.out == str(tmp_path / "study")
+            assert all(Path(c).is_absolute() and Path(c).is_file() for c in task.configs), task.configs
+            assert task.evaluations["distance_groups"]["testset"] == str(cwd / "testset")
+            handover = Path(task.evaluations["lqr"]["handover_settings"])
+            assert handover.is_absolute() and handover.name == "manutec_r3_paper.yaml" and handover.is_file()
+        if cwd == ROOT:
+            assert recorder.tasks[0].configs[0] == str(ROOT / "configs" / "double_integrator_gp.yaml")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                    reason="Ray is not installed (pip install 'torchtraj[ray]'; CI installs it)")
+def test_the_tiny_study_through_ray_gives_the_process_pools_cells(tmp_path, monkeypatch):
+    """configs/study/tiny.yaml at budget 1 through the process pool and through RayExecutor (a
+    local Ray of two workers whose working directory is another folder, runtime_env's working_dir,
+    so that only absolute paths reach the files): the same records and per-cell tables."""
+    from torchtraj.parallel import RayExecutor
+
+    study_cfg = {**tiny_study(tmp_path), "fit_overrides": {"budget": 1}}
+    monkeypatch.chdir(ROOT)  # the configs as tiny.yaml names them; the rest relative to the root too
+    study_cfg["evaluations"]["distance_groups"]["testset"] = os.path.relpath(tmp_path / "testset")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "README").write_text("the Ray workers' working directory\n")
+    ray = RayExecutor(workers=2, runtime_env={"working_dir": str(tmp_path / "elsewhere")})
+    outputs = {"process": "process", "ray": ray}
+    records = {name: run_study(**{**study_cfg, "out": os.path.relpath(tmp_path / name), "executor": executor})
+               for name, executor in outputs.items()}
+    def untimed(cells: list[dict]) -> list[dict]:
+        return [{**r, "fit_wall_time": None, "evaluations": {k: {**e, "wall_time": None}
+                                                             for k, e in r["evaluations"].items()}}
+                for r in sorted(cells, key=lambda r: r["name"])]
+
+    timeless = untimed(records["process"])
+    assert len(timeless) == 4 and all("error" not in r for r in timeless)
+    assert untimed(records["ray"]) == timeless
+    for record in timeless:
+        tables = [pd.read_csv(tmp_path / name / record["name"] / "distance_groups" / "per_trajectory.csv")
+                  for name in outputs]
+        pd.testing.assert_frame_equal(*tables)
+        logs = [pd.read_csv(tmp_path / name / record["name"] / "run" / "log.csv").filter(regex="^(?!.*_time$)")
+                for name in outputs]
+        pd.testing.assert_frame_equal(*logs)
 
 
 def test_study_and_report_configs_parse():

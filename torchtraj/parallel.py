@@ -28,7 +28,7 @@ from typing import Any, Protocol, Union
 from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError
-from torchtraj.runtime import configure_threads
+from torchtraj.runtime import configure_threads, end_with_parent
 
 Task = Callable[..., Any]
 ResultCallback = Callable[[int, Any], None]
@@ -87,12 +87,14 @@ class SerialExecutor:
 _WORKER_STATE: Any = None
 
 
-def _init_process(payload: bytes) -> None:
-    """Worker initialiser: thread settings first, then ``init(*init_args)``.
+def _init_process(payload: bytes, parent: int | None = None) -> None:
+    """Worker initialiser: the worker ends with ``parent`` (the pool's creator, or the process that
+    started it), then thread settings, then ``init(*init_args)``.
 
     ``init`` and ``init_args`` arrive pickled, so that unpickling them (which may import torch)
     happens after :func:`~torchtraj.runtime.configure_threads` has set the OpenMP variables."""
     global _WORKER_STATE
+    end_with_parent(parent)  # a killed main process (SIGKILL: no clean-up runs) leaves no worker behind
     configure_threads(num_threads=1)
     init, init_args = pickle.loads(payload)
     _WORKER_STATE = init(*init_args) if init is not None else None
@@ -116,8 +118,11 @@ class ProcessExecutor:
 
     def _pool(self, workers: int, init, init_args) -> ProcessPoolExecutor:
         payload = pickle.dumps((init, tuple(init_args)))
-        return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(self.start_method),
-                                   initializer=_init_process, initargs=(payload,))
+        context = mp.get_context(self.start_method)
+        # spawn and fork start each worker from this process; a forkserver's workers are its children
+        parent = os.getpid() if context.get_start_method() in ("spawn", "fork") else None
+        return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_process,
+                                   initargs=(payload, parent))
 
     def map(self, task, items, on_result, *, init=None, init_args=(), on_failure=default_failure):
         items = list(items)
@@ -167,14 +172,19 @@ class _RayWorker:
 class RayExecutor:
     """Ray actors (``workers`` of them), each running ``init`` once; needs ``pip install torchtraj[ray]``.
 
-    Connects to ``address`` (default: a running instance, else a new local one with
-    ``workers`` CPUs, shut down again afterwards).  An actor that dies fails its item
-    and is replaced.
+    Uses the Ray instance this process has initialised, else connects to ``address`` (``"auto"``,
+    ``"HEAD:6379"`` or ``"ray://HEAD:10001"``; default: ``$RAY_ADDRESS``) and disconnects afterwards;
+    with neither, it starts a private local instance of ``workers`` CPUs and shuts it down again.
+    ``runtime_env`` is Ray's runtime environment of the actors (e.g. ``{"env_vars": {"PYTHONPATH":
+    "/shared/mycode"}}`` for a system of one's own module): the job's when this executor connects
+    (a local ``working_dir`` or ``py_modules`` folder is uploaded), else each actor's (then Ray takes
+    only URIs for those two); docs/ray_cluster.md.  An actor that dies fails its item and is replaced.
     """
 
-    def __init__(self, workers: int | None = None, address: str | None = None):
+    def __init__(self, workers: int | None = None, address: str | None = None, runtime_env: dict | None = None):
         self.workers = int(workers or os.cpu_count() or 1)
         self.address = address
+        self.runtime_env = dict(runtime_env) if runtime_env else None
 
     def map(self, task, items, on_result, *, init=None, init_args=(), on_failure=default_failure):
         try:
@@ -184,10 +194,16 @@ class RayExecutor:
         items = list(items)
         started = not ray.is_initialized()
         if started:
-            kwargs = {"address": self.address} if self.address else {"num_cpus": self.workers}
+            address = self.address or os.environ.get("RAY_ADDRESS") or None
+            # no address: a private local instance, even beside a cluster that `ray start` runs here
+            kwargs = {"address": address} if address else {"address": "local", "num_cpus": self.workers}
+            if self.runtime_env:  # the job's environment: local folders (working_dir, py_modules) are uploaded
+                kwargs["runtime_env"] = self.runtime_env
             ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
         try:
             actor_cls = ray.remote(num_cpus=1, max_restarts=0)(_RayWorker)
+            if self.runtime_env and not started:  # an instance of someone else's: the actors' environment
+                actor_cls = actor_cls.options(runtime_env=self.runtime_env)
             init_args = tuple(init_args)
             task_ref = ray.put(task)
             actors = [actor_cls.remote(init, init_args) for _ in range(min(self.workers, len(items)))]

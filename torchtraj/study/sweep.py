@@ -10,12 +10,18 @@ one, set to the cell's seed) followed by every requested evaluation, both throug
     study/<scenario>__<approximator>__seed<k>/run/          the learning run
     study/<scenario>__<approximator>__seed<k>/<evaluation>/ per_trajectory.csv, summary.json, figures
     study/cells.json                                        one record per cell (wall times, paths)
+
+Every path a worker needs (the study directory, the configs, the test sets, hand-over settings files)
+is made absolute before any cell is dispatched, so that workers of another working directory or
+machine (a Ray cluster on a shared filesystem: docs/ray_cluster.md) find the same files; the records
+name their folders relative to the study directory.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from itertools import product
@@ -86,7 +92,8 @@ def run_cell(task: CellTask) -> dict:
     torch.set_num_threads(1)
     cell_dir = Path(task.out) / task.cell.name
     run_dir = cell_dir / "run"
-    record = {**asdict(task.cell), "name": task.cell.name, "run_dir": str(run_dir), "evaluations": {}}
+    record = {**asdict(task.cell), "name": task.cell.name, "run_dir": _relative(run_dir, task.out),
+              "evaluations": {}}
     targets = [(name, budget, evaluation_dir(cell_dir, name, budget))
                for name in task.evaluations for budget in (task.budgets or [None])]
     previous = cell_dir / "cell.json"
@@ -111,7 +118,7 @@ def run_cell(task: CellTask) -> dict:
         if not (out_dir / "summary.json").exists():
             experiment.evaluate_run(run_dir, out_dir=out_dir, label=task.cell.name, progress=False, budget=budget,
                                     **task.evaluations[name])
-        record["evaluations"][key] = {"dir": str(out_dir), "wall_time": time.perf_counter() - start,
+        record["evaluations"][key] = {"dir": _relative(out_dir, task.out), "wall_time": time.perf_counter() - start,
                                       "evaluation": name, "budget": budget}
     atomic_write_bytes(previous, json.dumps(record, indent=1).encode())
     return record
@@ -135,6 +142,32 @@ def overrides_of(fit_overrides: dict | list | None) -> dict:
     if len(items) % 2 or not all(str(k).startswith("--") for k in items[::2]):
         raise ConfigError(f"fit_overrides: expected a mapping (or --key value pairs), got {items}")
     return {str(k)[2:]: yaml.safe_load(str(v)) for k, v in zip(items[::2], items[1::2])}
+
+
+def _relative(path: Path, study: str) -> str:
+    """``path`` as recorded in a cell's record: relative to the study directory (no machine's paths)."""
+    return Path(os.path.relpath(path, study)).as_posix()
+
+
+def absolute_config(config: str) -> str:
+    """A study's config file (a file, else the shipped configuration of that name) as an absolute
+    path, for a worker that may run in another directory or on another machine."""
+    from torchtraj.configfiles import find_config
+
+    return os.path.abspath(find_config(config) or config)  # a missing file stays a path: the cell reports it
+
+
+def absolute_evaluation(settings: dict) -> dict:
+    """An evaluation's settings with its ``testset`` and ``handover_settings`` file as absolute paths."""
+    from torchtraj.configfiles import resolve_reference
+
+    settings = dict(settings)
+    if isinstance(settings.get("testset"), (str, os.PathLike)):
+        settings["testset"] = os.path.abspath(settings["testset"])
+    if isinstance(settings.get("handover_settings"), (str, os.PathLike)):
+        ref = settings["handover_settings"]
+        settings["handover_settings"] = os.path.abspath(resolve_reference(ref) or ref)
+    return settings
 
 
 def _failed(task: CellTask, reason: str) -> dict:
@@ -179,12 +212,14 @@ def run_study(
                               f"known: {sorted(base_configs)}")
         if cell.scenario not in scenarios:
             raise ConfigError(f"cell {cell.name}: unknown scenario {cell.scenario!r}; known: {sorted(scenarios)}")
-    out = Path(out)
+    out = Path(os.path.abspath(out))  # absolute before dispatch: a worker's working directory may differ
     out.mkdir(parents=True, exist_ok=True)
     budgets = sorted({int(b) for b in budgets or []})
     if budgets and budgets[0] < 1:
         raise ConfigError(f"budgets must be at least 1, got {budgets}")
-    tasks = [CellTask(cell, str(out), [base_configs[cell.approximator], scenarios[cell.scenario]],
+    evaluations = {name: absolute_evaluation(settings) for name, settings in evaluations.items()}
+    tasks = [CellTask(cell, str(out), [absolute_config(base_configs[cell.approximator]),
+                                       absolute_config(scenarios[cell.scenario])],
                       {name: evaluations[name] for name in names}, overrides_of(fit_overrides), budgets)
              for cell, names in cells.items()]
     records: list[dict | None] = [None] * len(tasks)
