@@ -1,6 +1,6 @@
-"""README.md renders as meant: every code fence closed and no text on a fence line (checked by a
-CommonMark fence scanner and against markdown-it-py's parse); every Python block runs as written
-(in a directory holding a small run named as there)."""
+"""README.md and the docs/ pages render as meant: every code fence closed and no text on a fence line
+(checked by a CommonMark fence scanner and against markdown-it-py's parse); every Python block of the
+README and of docs/usage.md runs as written (in a directory holding a small run named as there)."""
 
 import re
 from pathlib import Path
@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-BLOCKS = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
-DOCUMENTS = ["README.md", "CHANGELOG.md"]
+RUNNABLE = ["README.md", "docs/usage.md"]  # the pages whose Python blocks are run
+BLOCKS = [(name, block) for name in RUNNABLE
+          for block in re.findall(r"```python\n(.*?)```", (ROOT / name).read_text(), flags=re.S)]
+DOCUMENTS = ["README.md", "CHANGELOG.md", *sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})(.*)$")
 
 
@@ -70,8 +72,13 @@ def test_markdown_it_sees_the_same_code_blocks(name):
             (name, start)
 
 
-def test_the_readme_has_python_blocks():
-    assert len(BLOCKS) >= 1
+def test_the_documents_have_python_blocks_and_the_readme_links_them():
+    assert len(BLOCKS) >= 3
+    readme = (ROOT / "README.md").read_text()
+    links = re.findall(r"\]\((docs/[^)#]+\.md)", readme)
+    assert {"docs/usage.md", "docs/trust.md", "docs/studies.md", "docs/ray_cluster.md"} <= set(links)
+    assert all((ROOT / link).is_file() for link in links), links
+    assert len(readme.splitlines()) <= 120  # a front page; the rest lives in docs/
 
 
 @pytest.fixture(scope="module")
@@ -90,11 +97,12 @@ def readme_dir(tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("index", range(len(BLOCKS)))
-def test_readme_python_block_runs_as_written(index, readme_dir, monkeypatch, capsys):
+@pytest.mark.parametrize("index", range(len(BLOCKS)), ids=[f"{name}-{i}" for i, (name, _) in enumerate(BLOCKS)])
+def test_python_block_runs_as_written(index, readme_dir, monkeypatch, capsys):
     monkeypatch.chdir(readme_dir)
     namespace: dict = {}
-    exec(compile(BLOCKS[index], f"README.md python block {index}", "exec"), namespace)  # noqa: S102
+    name, block = BLOCKS[index]
+    exec(compile(block, f"{name} python block {index}", "exec"), namespace)  # noqa: S102
     if "closed_loop" in namespace:  # the policy block: a simulation Policy with the hand-over
         from torchtraj.simulation import SwitchedPolicy
 
