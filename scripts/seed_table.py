@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/seed_table.py results/heldout
     .venv/bin/python scripts/seed_table.py results/heldout results/ablations30 --reference full --allow-mixed \\
-        --evaluations distance_groups_report previous_work_report_lqr --budget 30 --out table.md
+        --alias recommended=fast --budget 30 --out results/ablations30/table.md
 
 For every evaluation (and budget) the table has one row per scenario x approximator: the rate per
 seed, mean +- sd [95 % t-interval over seeds], the worst seed, and a bootstrap interval over the
@@ -45,19 +45,37 @@ def outcomes(folder: Path) -> tuple[list[str], np.ndarray, str]:
     return [r["key"] for r in rows], values, metric
 
 
-def collect(study_dirs: list[Path], budget: int | None) -> dict:
-    """``{evaluation: {(scenario, approximator): {seed: (keys, outcomes, metric)}}}``."""
+def run_budget(cell: Path) -> int | None:
+    """The ``budget`` of the cell's fit (``run/config.yaml``), None when it is not recorded."""
+    config = cell / "run" / "config.yaml"
+    if not config.is_file():
+        return None
+    import yaml
+
+    value = (yaml.safe_load(config.read_text()) or {}).get("budget")
+    return value if isinstance(value, int) else None
+
+
+def collect(study_dirs: list[Path], budget: int | None, aliases: dict[str, str] | None = None) -> dict:
+    """``{evaluation: {(scenario, approximator): {seed: (keys, outcomes, metric)}}}``.
+
+    With ``budget``, a learning-curve cell's ``<evaluation>/budget_<k>`` folder, or the evaluation
+    itself of a cell whose run stopped at that budget (a study without budget folders); ``aliases``
+    rename approximators (``recommended`` -> ``fast``: the same configuration under two names)."""
     table: dict = defaultdict(lambda: defaultdict(dict))
     for study in study_dirs:
         for cell in sorted(p for p in study.iterdir() if p.is_dir()):
             m = CELL.match(cell.name)
             if not m:
                 continue
+            approximator = (aliases or {}).get(m["approximator"], m["approximator"])
             for evaluation in sorted(p for p in cell.iterdir() if p.is_dir() and p.name != "run"):
                 folder = evaluation if budget is None else evaluation / budget_dir_name(budget)
+                if budget is not None and not folder.is_dir() and run_budget(cell) == budget:
+                    folder = evaluation
                 if not (folder / "per_trajectory.csv").exists() or not (folder / "summary.json").exists():
                     continue
-                table[evaluation.name][(m["scenario"], m["approximator"])][int(m["seed"])] = outcomes(folder)
+                table[evaluation.name][(m["scenario"], approximator)][int(m["seed"])] = outcomes(folder)
     return table
 
 
@@ -112,6 +130,8 @@ def main() -> None:
     parser.add_argument("--evaluations", nargs="*", default=None)
     parser.add_argument("--reference", default=None, help="scenario every other row is compared with")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--alias", nargs="*", default=[], metavar="NAME=AS",
+                        help="tabulate approximator NAME as AS (one configuration named differently in two studies)")
     parser.add_argument("--allow-mixed", action="store_true",
                         help="tabulate cells whose runs were started from different source commits")
     args = parser.parse_args()
@@ -123,7 +143,11 @@ def main() -> None:
         listing = "; ".join(f"{c}: {n}" for c, n in sorted(Counter(commits.values()).items()))
         parser.error(f"the cells' runs come from {len(set(commits.values()))} source commits ({listing}); "
                      "rerun them at one commit or pass --allow-mixed (and say so beside the table)")
-    text = render(collect(args.studies, args.budget), args.evaluations, args.reference, args.budget)
+    bad = [a for a in args.alias if a.count("=") != 1 or not all(a.split("="))]
+    if bad:
+        parser.error(f"--alias takes NAME=AS, got {bad}")
+    aliases = dict(a.split("=") for a in args.alias)
+    text = render(collect(args.studies, args.budget, aliases), args.evaluations, args.reference, args.budget)
     counts = Counter(commits.values())
     text += (f"\n{len(commits)} cells; runs started at commit(s): "
              + ", ".join(f"{c} ({n})" for c, n in sorted(counts.items())) + "\n")

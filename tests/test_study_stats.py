@@ -102,3 +102,25 @@ def test_seed_table_reads_a_study_and_compares_with_the_reference(tmp_path):
     assert refused.returncode == 2 and "come from 2 source commits" in refused.stderr
     allowed = subprocess.run([*cmd, "--allow-mixed"], capture_output=True, text=True, check=True).stdout
     assert "2 cells; runs started at commit(s): aaa (1), bbb (1)" in allowed
+
+
+def test_seed_table_joins_a_study_without_budget_folders_under_an_alias(tmp_path):
+    # a learning-curve study's budget_030 and a budget-30 study's plain folders in one table; the
+    # same configuration named differently in the two studies is tabulated as one approximator
+    curve, flat = tmp_path / "curve", tmp_path / "flat"
+    for seed, outcomes in enumerate([[1, 1, 1, 0], [1, 1, 1, 1]]):
+        _evaluation(curve / f"full__recommended__seed{seed}" / "dg" / "budget_030", outcomes, handover=False)
+        cell = flat / f"noAdj__fast__seed{seed}"
+        _evaluation(cell / "dg", [0, 0, 1, 1], handover=False)
+        (cell / "run").mkdir(parents=True)
+        (cell / "run" / "config.yaml").write_text("budget: 30\n")
+    (flat / "noSim__fast__seed0" / "run").mkdir(parents=True)  # a run to another budget is not read
+    (flat / "noSim__fast__seed0" / "run" / "config.yaml").write_text("budget: 10\n")
+    _evaluation(flat / "noSim__fast__seed0" / "dg", [0, 0, 0, 0], handover=False)
+    cmd = [sys.executable, str(ROOT / "scripts" / "seed_table.py"), str(curve), str(flat), "--budget", "30",
+           "--reference", "full", "--alias", "recommended=fast"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    assert "| full x fast | 75.0, 100.0 (seeds 0, 1) |" in out and "| noAdj x fast | 50.0, 50.0 (seeds 0, 1) |" in out
+    assert "| noAdj x fast | -37.5 |" in out and "noSim" not in out and "recommended" not in out
+    bad = subprocess.run([*cmd[:-1], "recommended"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--alias takes NAME=AS" in bad.stderr
