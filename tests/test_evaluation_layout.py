@@ -36,6 +36,13 @@ def test_an_unpadded_folder_is_found_where_only_it_exists(tmp_path):
     assert budget_dir(tmp_path, 7) == tmp_path / "budget_007"
 
 
+def test_a_study_evaluates_each_budget_into_the_one_spelling(tmp_path):
+    from torchtraj.study.sweep import evaluation_dir
+
+    assert evaluation_dir(tmp_path, "dg", 30) == tmp_path / "dg" / "budget_030"
+    assert evaluation_dir(tmp_path, "dg") == tmp_path / "dg"
+
+
 def test_results_on_disk_use_the_padded_spelling():
     found = sorted({p.name for p in ROOT.glob("results/*/*/*/budget_*") if p.is_dir()})
     if not found:
@@ -43,14 +50,9 @@ def test_results_on_disk_use_the_padded_spelling():
     assert all(budget_dir_name(budget_of(name)) == name for name in found), found
 
 
-#: a line in a file another session is editing, to call budget_dir_name once it has committed it
-_PENDING = {("torchtraj/study/sweep.py", 'return out if budget is None else out / f"budget_{int(budget):03d}"')}
-
-
 def test_no_other_module_spells_the_folder():
     spelled = re.compile(r"""f["']budget_\{""")
     offenders = [f"{p.relative_to(ROOT)}:{i}" for folder in ("torchtraj", "scripts")
                  for p in sorted((ROOT / folder).rglob("*.py")) if p.name != "layout.py"
-                 for i, line in enumerate(p.read_text().splitlines(), 1) if spelled.search(line)
-                 and (str(p.relative_to(ROOT)), line.strip()) not in _PENDING]
+                 for i, line in enumerate(p.read_text().splitlines(), 1) if spelled.search(line)]
     assert not offenders, offenders

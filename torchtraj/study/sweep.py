@@ -30,6 +30,7 @@ from pathlib import Path
 import yaml
 
 from torchtraj.errors import ConfigError
+from torchtraj.evaluation.layout import budget_dir_name
 from torchtraj.io import atomic_write_bytes
 from torchtraj.parallel import ExecutorSpec
 
@@ -128,7 +129,7 @@ def evaluation_dir(cell_dir: Path, evaluation: str, budget: int | None = None) -
     """Where a cell's evaluation lives: ``<cell>/<evaluation>/``, or ``<cell>/<evaluation>/budget_<k>/``
     for the policy after ``k`` successful trajectories of a learning-curve study."""
     out = Path(cell_dir) / evaluation
-    return out if budget is None else out / f"budget_{int(budget):03d}"
+    return out if budget is None else out / budget_dir_name(int(budget))
 
 
 def overrides_of(fit_overrides: dict | list | None) -> dict:
