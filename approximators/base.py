@@ -252,7 +252,7 @@ class Approximator(ABC):
             self.to(x.device)
         dims = self._n_inputs, self._n_outputs
         self._n_inputs, self._n_outputs = int(x.shape[1]), int(u.shape[1])
-        x_norm, u_norm = Standardizer.fit(x), Standardizer.fit(u)
+        x_norm, u_norm = self._standardizers(x, u)
         try:
             report = self._fit(x_norm.transform(x), u_norm.transform(u), self._fitted)
         except BaseException:
@@ -264,6 +264,11 @@ class Approximator(ABC):
         self._n_fits += 1
         self._after_fit()
         return report
+
+    def _standardizers(self, x: torch.Tensor, u: torch.Tensor) -> tuple[Standardizer, Standardizer]:
+        """Standardisation of a fit on ``x (N, n_x)``, ``u (N, n_u)``: fitted on them.  A backend may keep
+        the previous one instead (the exact GP between hyperparameter refits, ``standardize="at_refit"``)."""
+        return Standardizer.fit(x), Standardizer.fit(u)
 
     def _after_fit(self) -> None:  # noqa: B027 - optional hook
         """Called once data and normalisers are in place after a fit (e.g. to build caches)."""

@@ -16,7 +16,10 @@ with GPyTorch's ``covar_module`` to round-off (``tests/test_gp_fast_path.py``).
 
 With ``refit_every > 1`` (and optionally ``refit_nll_threshold``) fits between
 hyperparameter optimisations keep the hyperparameters and extend the Cholesky factor
-by the new points (a block update; ``tests/test_gp_incremental.py``).
+by the new points (a block update; ``tests/test_gp_incremental.py``).  With ``standardize="at_refit"``
+the inputs' and outputs' standardisation is recomputed at the refits only, so that these fits never
+convert (and clamp) the hyperparameters and the update is always a block update where the earlier
+points are kept.
 """
 
 from __future__ import annotations
@@ -40,6 +43,12 @@ log = logging.getLogger(__name__)
 _KERNELS = ("rbf", "matern12", "matern32", "matern52")
 _OPTIMIZERS = ("lbfgs", "adam")
 _MLLS = ("dense", "gpytorch")
+_STANDARDIZE = ("every_update", "at_refit")
+
+
+class _RefitDue(Exception):
+    """Internal: a fit under the held standardisation found that the hyperparameters must be refitted;
+    :meth:`ExactGP.fit` starts it again with the standardisation recomputed from the data."""
 
 
 class _BatchGPModel(gpytorch.models.ExactGP):
@@ -171,10 +180,11 @@ class ExactGP(Approximator):
         dtype: ``"float64"`` (default) or ``"float32"``.
         refit_every: optimise the hyperparameters on every ``refit_every``-th fit only (default 1:
             every fit, as before).  The fits in between keep the hyperparameters, fixed in the
-            data's own units (lengthscales, signal and noise variances, constant mean follow the
-            changed standardisation), and extend the cached Cholesky factor by the new points with a
-            block update; where the training set is not the previous one plus new rows (the filter
-            dropped earlier points) the kept hyperparameters are refactorised in full.
+            data's own units (with ``standardize="every_update"`` the lengthscales, signal and noise
+            variances and constant mean follow the changed standardisation), and extend the cached
+            Cholesky factor by the new points with a block update; where the training set is not the
+            previous one plus new rows (the filter dropped earlier points) the kept hyperparameters
+            are refactorised in full.
         refit_nll_threshold: with ``refit_every > 1``, also refit when the negative marginal log
             likelihood per point (in output units, summed over outputs) at the kept hyperparameters
             exceeds its value at the last refit by more than this many nats; ``None``: never.
@@ -184,6 +194,16 @@ class ExactGP(Approximator):
         hyper_points: optimise the hyperparameters on a random subset of this many training points
             (seeded by ``seed`` and the data size) when there are more; the posterior is the exact
             one on all the points.  ``None`` (default): on all of them.
+        standardize: when the inputs' and outputs' standardisation is recomputed from the data:
+            ``"every_update"`` (default) on every fit; a fit that keeps the hyperparameters converts
+            them to the new units, and where a lengthscale or the noise sits at its lower bound the
+            converted value crosses it, is clamped and the factor is recomputed in full.
+            ``"at_refit"``: at the hyperparameter refits (and cold fits) only; the fits in between
+            keep the standardisation too, so the hyperparameters are used as they are and the factor
+            and the prediction caches are extended by the new rows.  A refit (the schedule's, or one
+            that ``refit_nll_threshold`` or a jittered factor calls for) re-standardises on all the
+            data and warm-starts from the kept hyperparameters in the previous standardisation.
+            The same as ``"every_update"`` with ``refit_every=1``.
     """
 
     needs_full_batch = True
@@ -208,6 +228,7 @@ class ExactGP(Approximator):
         refit_nll_threshold: float | None = None,
         mll: str = "dense",
         hyper_points: int | None = None,
+        standardize: str = "every_update",
     ) -> None:
         super().__init__(seed=seed, dtype=dtype, data_filter=data_filter)
         if kernel not in _KERNELS:
@@ -254,6 +275,9 @@ class ExactGP(Approximator):
                                          or int(hyper_points) < 2):
             raise ConfigError(f"ExactGP: hyper_points must be None or an integer >= 2, got {hyper_points!r}")
         self.hyper_points = None if hyper_points is None else int(hyper_points)
+        if standardize not in _STANDARDIZE:
+            raise ConfigError(f"ExactGP: standardize must be one of {_STANDARDIZE}, got {standardize!r}")
+        self.standardize = standardize
         #: what the last hyperparameter optimisation did (evaluations, iterations, points, time)
         self.last_refit: dict[str, Any] | None = None
         self._model: _BatchGPModel | None = None
@@ -263,6 +287,8 @@ class ExactGP(Approximator):
         self._incoming: tuple[Any, Any] | None = None  # the raw (x, u) of the fit in progress
         self._since_refit = 0  # fits that kept the hyperparameters since the last optimisation
         self._nll_at_refit: float | None = None  # data NLL per point (output units) after the last optimisation
+        self._held = False  # the fit in progress uses the previous standardisation (standardize="at_refit")
+        self._restandardise = False  # the fit in progress was restarted for a refit (standardize="at_refit")
 
     def _init_args(self) -> dict[str, Any]:
         return {
@@ -281,6 +307,7 @@ class ExactGP(Approximator):
             "refit_nll_threshold": self.refit_nll_threshold,
             "mll": self.mll,
             "hyper_points": self.hyper_points,
+            "standardize": self.standardize,
         }
 
     def _default_filter(self) -> DataFilter:
@@ -311,17 +338,34 @@ class ExactGP(Approximator):
         that keeps the hyperparameters can match the new rows with the previous training set."""
         self._incoming = (x, u)
         try:
-            return super().fit(x, u, *args, **kwargs)
+            try:
+                return super().fit(x, u, *args, **kwargs)
+            except _RefitDue:  # the held standardisation is for kept hyperparameters only
+                self._restandardise = True
+                return super().fit(x, u, *args, **kwargs)
         finally:
-            self._incoming = None
+            self._incoming, self._held, self._restandardise = None, False, False
+
+    def _standardizers(self, x: torch.Tensor, u: torch.Tensor) -> tuple[Standardizer, Standardizer]:
+        """The previous standardisation where ``standardize="at_refit"`` and this fit is to keep the
+        hyperparameters (by the schedule; the factor had no jitter); else one fitted on the data."""
+        self._held = (self.standardize == "at_refit" and not self._restandardise and self._fitted
+                      and self.refit_every > 1 and self._since_refit + 1 < self.refit_every
+                      and self._cache is not None and float(self._cache["jitter"]) == 0.0)
+        if self._held:
+            return self._x_norm.to(device=x.device, dtype=x.dtype), self._u_norm.to(device=u.device, dtype=u.dtype)
+        return super()._standardizers(x, u)
 
     def _fit(self, xn: torch.Tensor, un: torch.Tensor, warm: bool) -> FitReport:
         start = timed()
         self._pending_cache = None
-        if warm and self.refit_every > 1 and self._since_refit + 1 < self.refit_every:
+        if (warm and self.refit_every > 1 and self._since_refit + 1 < self.refit_every
+                and not self._restandardise):
             report = self._fit_keeping_hyperparameters(xn, un, start)
             if report is not None:
                 return report
+        if self._held:
+            raise _RefitDue  # caught by fit: the refit re-standardises
         iters = self.warm_max_iter if warm else self.max_iter
         x_h, u_h = self._hyper_subset(xn, un)
         initial = self._hyper if warm else None
@@ -453,19 +497,26 @@ class ExactGP(Approximator):
         ``None`` when the new standardisation cannot be reproduced, the factor had jitter, or the
         likelihood per point degraded by more than ``refit_nll_threshold``.  A converted lengthscale
         or noise below its lower bound is put at the bound, and the factor is then recomputed in full.
+        Under the held standardisation (``standardize="at_refit"``) nothing is converted: the model is
+        the previous hyperparameters on the new data.
         """
         if self._incoming is None or self._cache is None or float(self._cache["jitter"]) != 0.0:
             return None
         x_raw, u_raw = (torch.as_tensor(v).to(dtype=xn.dtype, device=xn.device) for v in self._incoming)
-        x_norm, u_norm = Standardizer.fit(x_raw), Standardizer.fit(u_raw)
-        if not (torch.allclose(x_norm.transform(x_raw), xn, rtol=0.0, atol=1e-12)
-                and torch.allclose(u_norm.transform(u_raw), un, rtol=0.0, atol=1e-12)):
-            return None  # the base class standardised differently: refit
-        model, clamped = self._converted_model(xn, un, x_norm, u_norm)
+        if self._held:
+            u_norm, clamped = self._u_norm, False
+            model = self._build(xn, un, self._hyper)
+            model.eval()
+        else:
+            x_norm, u_norm = Standardizer.fit(x_raw), Standardizer.fit(u_raw)
+            if not (torch.allclose(x_norm.transform(x_raw), xn, rtol=0.0, atol=1e-12)
+                    and torch.allclose(u_norm.transform(u_raw), un, rtol=0.0, atol=1e-12)):
+                return None  # the base class standardised differently: refit
+            model, clamped = self._converted_model(xn, un, x_norm, u_norm)
         x_old, u_old = self._x_train.to(x_raw), self._u_train.to(u_raw)
         n_old = x_old.shape[0]
         prefix = (n_old <= x_raw.shape[0] and torch.equal(x_raw[:n_old], x_old) and torch.equal(u_raw[:n_old], u_old))
-        scale = (self._u_norm.std.to(u_norm.std) / u_norm.std)  # (n_out,) old / new output units
+        scale = (self._u_norm.std.to(u_norm.std) / u_norm.std)  # (n_out,) old / new output units (1: held)
         cache = self._extended_cache(model, self._cache, scale, n_old) if prefix and not clamped else None
         how = "block update"
         if cache is None:
@@ -482,7 +533,8 @@ class ExactGP(Approximator):
         self._since_refit += 1
         return FitReport(
             loss=self._loss(model, cache), iterations=0, wall_time=timed() - start, n_points=int(xn.shape[0]),
-            warm_start=True, message=f"kept hyperparameters ({how}, {self._since_refit} since the last refit), "
+            warm_start=True, message=f"kept hyperparameters ({how}, {self._since_refit} since the last refit"
+                                     f"{', standardisation held' if self._held else ''}), "
                                      f"noise={self.noise.tolist()}",
         )
 
