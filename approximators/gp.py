@@ -573,12 +573,13 @@ class ExactGP(Approximator):
 
         With ``K + s^2 I = [[A, B], [B^T, C]]`` and ``A = L_A L_A^T`` (the previous factor times
         ``scale``, the change of output units): ``L = [[L_A, 0], [W^T, chol(C - W^T W)]]`` with
-        ``W = L_A^-1 B``.  ``None`` if the Schur complement is not positive definite.
+        ``W = L_A^-1 B``.  ``None`` if the Schur complement is not positive definite.  The new factor is
+        written once into one fresh tensor (each block copied there; no intermediate concatenations).
         """
         x = model.train_inputs[0]
         y = model.train_targets
-        with torch.no_grad():
-            L_a = old["L"] * scale.reshape(-1, 1, 1)
+        with torch.no_grad():  # an unchanged scale (held standardisation) multiplies by exactly 1: skipped
+            L_a = old["L"] if bool((scale == 1).all()) else old["L"] * scale.reshape(-1, 1, 1)
             if x.shape[-2] > n_old:
                 x_a, x_b = x[..., :n_old, :], x[..., n_old:, :]
                 ls, os_ = self._model_lengthscale(model), model.covar_module.outputscale.detach().reshape(-1)
@@ -591,8 +592,11 @@ class ExactGP(Approximator):
                 L_c, info = torch.linalg.cholesky_ex(C - W.transpose(-1, -2) @ W)
                 if bool((info > 0).any()):
                     return None
-                top = torch.cat([L_a, L_a.new_zeros(*L_a.shape[:-1], C.shape[-1])], -1)
-                L = torch.cat([top, torch.cat([W.transpose(-1, -2), L_c], -1)], -2)
+                L = L_a.new_empty(*L_a.shape[:-2], x.shape[-2], x.shape[-2])
+                L[..., :n_old, :n_old] = L_a
+                L[..., :n_old, n_old:] = 0.0
+                L[..., n_old:, :n_old] = W.transpose(-1, -2)
+                L[..., n_old:, n_old:] = L_c
             else:
                 L = L_a
             mean = model.mean_module.constant.reshape(-1, 1)
