@@ -11,7 +11,8 @@ wall time, and its ratio to the yardstick.
 
 Data: smooth saturated (bang-bang-like) controls of random states, like the Manutec r3 training
 sets.  A warm refit starts from hyperparameters fitted on the first ``N - 40`` points (as in the
-learning loop), and the update adds the last 40 points with the hyperparameters kept.
+learning loop), and the update adds the last 40 points with the hyperparameters kept: with the
+standardisation recomputed (``standardize="every_update"``, the default) and held (``"at_refit"``).
 """
 
 from __future__ import annotations
@@ -104,10 +105,13 @@ def main() -> None:
     gp.fit(x[: n - new], u[: n - new])
     state = gp.state_dict()
 
-    reports = []
-    t = best_of(lambda: reports.append(gp.fit(x, u)), args.repeats, lambda: gp.load_state_dict(state))
-    how = reports[-1].message.split("(")[1].split(",")[0]  # "block update" or "refactorised"
-    line(f"update keeping hyperparameters (+{new} points)", t, how)
+    for mode in ("every_update", "at_refit"):  # the same previous fit, standardised anew or held
+        start = {**state, "config": {**state["config"], "standardize": mode}}
+        reports: list = []
+        t = best_of(lambda reports=reports: reports.append(gp.fit(x, u)), args.repeats,
+                    lambda start=start: gp.load_state_dict(start))
+        how = reports[-1].message.split("(")[1].split(")")[0]  # "block update, ..." or "refactorised, ..."
+        line(f"update keeping hyperparameters (+{new} points), {mode}", t, how)
     gp.load_state_dict(state)
     for flt in (QRFilter(1e-9), PivotedCholeskyFilter(1e-9)):
         t = best_of(lambda flt=flt: flt.select(x[: n - new], x[n - new:], kernel=gp), args.repeats)
