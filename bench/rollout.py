@@ -84,8 +84,9 @@ def main() -> None:
         per_rollout.append(seconds)
         per_call.append(seconds / n)
         n_calls.append(n)
-    print(f"single start ({len(per_rollout)} starts x {args.repeats}): median {1e3 * statistics.median(per_rollout):.1f} "
-          f"ms per rollout, {1e3 * statistics.median(per_call):.3f} ms per right-hand-side evaluation "
+    print(f"single start ({len(per_rollout)} starts x {args.repeats}): median "
+          f"{1e3 * statistics.median(per_rollout):.1f} ms per rollout, "
+          f"{1e3 * statistics.median(per_call):.3f} ms per right-hand-side evaluation "
           f"(median {statistics.median(n_calls):.0f} evaluations)")
     if args.batch:
         t = samples[0][0]
