@@ -68,8 +68,8 @@ def small_run(folder: Path) -> Path:
 
 def ocp_solve(run: Path, policy) -> dict:
     """One cold solve at the problem's start and one warm-started solve from a start 0.1 away."""
-    from torchtraj.learning.rundir import RunDirectory
     from torchtraj.ocp import DirectCollocation
+    from torchtraj.run import RunDirectory
 
     solver = (RunDirectory(run).read_info().solver or {}).get("init_args", {})
     settings = {k: solver[k] for k in ("method", "intervals", "degree") if k in solver}

@@ -1,16 +1,21 @@
-"""Package hygiene: importing any module changes nothing in the process, and imports form no cycle."""
+"""Package hygiene: importing any module changes nothing in the process and warns only where a module is a
+deprecated alias (the import graph, its layers and cycles: tests/test_layering.py)."""
 
-import ast
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("torchtraj", "approximators")
 #: modules that run something when imported, by definition
 SCRIPTS = {"torchtraj.__main__"}
+#: deprecated aliases (kept for one release): module -> where its names live now; each warns on import
+DEPRECATED_ALIASES = {"torchtraj.learning.rundir": "torchtraj.run.directory",
+                      "torchtraj.learning.runinfo": "torchtraj.run.info"}
 
 
 def package_modules() -> dict[str, Path]:
@@ -26,7 +31,7 @@ def package_modules() -> dict[str, Path]:
 
 
 _CHECK = r"""
-import json, os, sys, importlib
+import json, os, sys, importlib, warnings
 import matplotlib
 matplotlib.use("svg")            # a backend nobody would force: any switch shows
 # third-party libraries set variables of their own on import (Lightning, torch): not ours to judge
@@ -34,11 +39,16 @@ for dependency in ("torch", "lightning.pytorch", "gpytorch", "casadi", "jsonargp
                    "pytorch_kinematics", "tqdm.auto"):
     importlib.import_module(dependency)
 before = dict(os.environ)
-for name in json.loads(sys.argv[1]):
-    importlib.import_module(name)
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    for name in json.loads(sys.argv[1]):
+        importlib.import_module(name)
 after = dict(os.environ)
 changed = {k: [before.get(k), after.get(k)] for k in set(before) | set(after) if before.get(k) != after.get(k)}
-print(json.dumps({"changed": changed, "backend": matplotlib.get_backend()}))
+ours = [[w.category.__name__, str(w.message)] for w in caught
+        if str(w.message).startswith(("torchtraj", "approximators")) or "/torchtraj/" in w.filename
+        or "/approximators/" in w.filename]
+print(json.dumps({"changed": changed, "backend": matplotlib.get_backend(), "warnings": ours}))
 """
 
 
@@ -53,6 +63,19 @@ def test_importing_every_module_changes_neither_the_environment_nor_the_matplotl
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["changed"] == {}, result["changed"]
     assert result["backend"].lower() == "svg"
+    warned = {message.split()[0]: category for category, message in result["warnings"]}
+    assert warned == dict.fromkeys(DEPRECATED_ALIASES, "DeprecationWarning"), result["warnings"]
+
+
+@pytest.mark.parametrize("alias", sorted(DEPRECATED_ALIASES))
+def test_a_deprecated_alias_warns_and_reexports_the_same_objects(alias):
+    import importlib
+
+    new = importlib.import_module(DEPRECATED_ALIASES[alias])
+    with pytest.warns(DeprecationWarning, match=rf"^{alias} is deprecated.*torchtraj\.run"):
+        module = importlib.reload(importlib.import_module(alias)) if alias in sys.modules \
+            else importlib.import_module(alias)
+    assert module.__all__ and all(getattr(module, name) is getattr(new, name) for name in module.__all__)
 
 
 def test_the_thread_settings_apply_explicitly(monkeypatch):
@@ -77,76 +100,6 @@ def test_process_workers_apply_the_thread_settings_before_their_tasks(monkeypatc
     results = run_tasks(_worker_environment, [0], ProcessExecutor(1))
     assert results == [("PASSIVE", "1")]
     assert "OMP_WAIT_POLICY" not in os.environ  # the parent is left alone
-
-
-def import_graph() -> dict[str, set[str]]:
-    """module -> the package modules it imports anywhere in its body (module level and inside
-    functions): ``from a.b import c`` is an edge to ``a.b.c`` if that is a module, else to ``a.b``."""
-    modules = package_modules()
-    graph: dict[str, set[str]] = {}
-    for name, path in modules.items():
-        is_package = path.name == "__init__.py"
-        edges = graph.setdefault(name, set())
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            targets = []
-            if isinstance(node, ast.Import):
-                targets = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    anchor = name.split(".") if is_package else name.split(".")[:-1]
-                    anchor = anchor[: len(anchor) - (node.level - 1)]
-                    base = ".".join(anchor + ([base] if base else []))
-                targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
-                           for alias in node.names]
-            for target in targets:
-                while target and target not in modules:  # `import a.b.c` where c is an attribute
-                    target = target.rpartition(".")[0]
-                if target and target != name:
-                    edges.add(target)
-    return graph
-
-
-def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
-    """One cycle of ``graph`` as a list of modules (first == last), or None."""
-    state: dict[str, int] = {}
-    stack: list[str] = []
-
-    def visit(node: str) -> list[str] | None:
-        state[node] = 1
-        stack.append(node)
-        for nxt in sorted(graph.get(node, ())):
-            if state.get(nxt) == 1:
-                return stack[stack.index(nxt):] + [nxt]
-            if nxt not in state:
-                found = visit(nxt)
-                if found:
-                    return found
-        stack.pop()
-        state[node] = 2
-        return None
-
-    for node in sorted(graph):
-        if node not in state:
-            found = visit(node)
-            if found:
-                return found
-    return None
-
-
-def test_the_cycle_finder_finds_a_cycle():
-    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
-    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
-
-
-def test_the_import_graph_sees_function_local_imports():
-    graph = import_graph()
-    assert "torchtraj.policy" in graph["torchtraj"]  # load_policy imports it inside the function
-
-
-def test_the_packages_have_no_import_cycle():
-    cycle = find_cycle(import_graph())
-    assert cycle is None, " -> ".join(cycle)
 
 
 def test_every_dependency_is_imported():

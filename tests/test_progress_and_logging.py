@@ -13,6 +13,7 @@ from approximators import ExactGP, MCDropoutMLP
 from torchtraj import experiment
 from torchtraj.errors import ConfigError
 from torchtraj.evaluation import learning_curve
+from torchtraj.evaluation.progress import ValidationCallback
 from torchtraj.learning import HermiteSimpson, LearningLoop
 from torchtraj.learning.loggers import make_logger
 from torchtraj.strategies import AdjointStrategy, HaltonStrategy
@@ -51,7 +52,7 @@ def _loop(run_dir, budget, testset, **kw):
     return LearningLoop(DoubleIntegrator(), ExactGP(max_iter=40, warm_max_iter=15),
                         [AdjointStrategy(), HaltonStrategy(mu=0.3)], run_dir, solver=HermiteSimpson(intervals=15),
                         budget=budget, progress=False, logger="csv",
-                        validation={"testset": str(testset), "every": 2, "limit": 3}, **kw)
+                        callbacks=[ValidationCallback({"testset": str(testset), "every": 2, "limit": 3})], **kw)
 
 
 def _rows(path):
@@ -116,3 +117,41 @@ def test_bad_validation_settings():
         ValidationSettings.from_dict({"testset": "x", "every": 0})
     with pytest.raises(ConfigError, match="testsett"):
         ValidationSettings.from_dict({"testsett": "x"})
+
+
+def test_a_callback_adds_numbers_and_changes_nothing_the_run_learns(tmp_path):
+    """The loop's callback interface: numbers into each record (log.csv), settings into the hparams, the
+    random-number state restored (the same trajectories as without it); something else is refused."""
+    import numpy as np
+    import torch
+
+    from torchtraj.learning import LoopCallback
+
+    class Noisy(LoopCallback):
+        def __init__(self):
+            self.seen = []
+
+        def hparams(self):
+            return {"noisy": {"draws": 3}}
+
+        def on_iteration_end(self, state):
+            self.seen.append((state.attempt, state.last, state.record["status"], state.run_dir))
+            torch.rand(3), np.random.rand(3)  # draws that must not reach the run
+            return {"noise": float(state.attempt)}
+
+    def run(name, callbacks):
+        LearningLoop(DoubleIntegrator(), ExactGP(max_iter=40, warm_max_iter=15), [HaltonStrategy(mu=0.3)],
+                     tmp_path / name, solver=HermiteSimpson(intervals=15), budget=2, progress=False, logger="csv",
+                     callbacks=callbacks).run()
+        return _rows(tmp_path / name / "log.csv")
+
+    noisy = Noisy()
+    with_callback, without = run("with", [noisy]), run("without", [])
+    assert [r["x_start"] for r in with_callback] == [r["x_start"] for r in without]
+    assert [float(r["noise"]) for r in with_callback] == [0.0, 1.0] and "noise" not in without[0]
+    assert [(a, last) for a, last, _, _ in noisy.seen] == [(0, False), (1, True)]
+    assert noisy.seen[0][3] == tmp_path / "with"
+    hparams = yaml.safe_load((tmp_path / "with" / "lightning_logs" / "version_0" / "hparams.yaml").read_text())
+    assert hparams["noisy"] == {"draws": 3}
+    with pytest.raises(ConfigError, match="on_iteration_end"):
+        LearningLoop(DoubleIntegrator(), ExactGP(), [HaltonStrategy()], tmp_path / "bad", callbacks=[object()])

@@ -11,7 +11,7 @@ import pytest
 from approximators import ExactGP
 from torchtraj.errors import ConfigError, UnfaithfulConfigError
 from torchtraj.learning import HermiteSimpson, LearningLoop
-from torchtraj.learning.rundir import RunDirectory
+from torchtraj.run import RunDirectory
 from torchtraj.strategies import (
     AdjointStrategy,
     Candidate,

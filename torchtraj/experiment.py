@@ -108,35 +108,19 @@ def fit(
     problem = resolve_problem(system, problem)
     # what only the machine or the disk can tell, checked before the run directory is touched too
     approximator.check_environment()
-    validation = _checked_validation(validation, system, problem)
+    from torchtraj.evaluation.progress import ValidationCallback  # not at import: the evaluation loads matplotlib
+
+    validation = ValidationCallback.for_run(validation, system, problem)  # the test set checked now
     loop = LearningLoop(system, approximator, list(strategies), run_dir, problem=problem,
                         solver=solver or HermiteSimpson(), data_filter=data_filter, budget=budget,
                         points_per_trajectory=points_per_trajectory, max_failures=max_failures,
                         simulation=simulation, progress=progress, logger=logger,
                         handover=None if handover is None else Handover.from_dict(handover),
-                        seed=seed, threads=threads, point_spacing=point_spacing, validation=validation)
+                        seed=seed, threads=threads, point_spacing=point_spacing,
+                        callbacks=[] if validation is None else [validation])
     if config_text is not None:
         loop.run_files = {"config.yaml": config_text.encode()}
     return loop.run()
-
-
-def _checked_validation(validation: ValidationSettings | dict | None, system: ControlSystem,
-                        problem: PointToPointProblem) -> ValidationSettings | None:
-    """The validation settings with their test set read now (for reading only; the run uses these
-    cases): a missing or damaged test set, or one of another system or goal, stops the fit before
-    anything is written, not at the first validation."""
-    from torchtraj.errors import StoreError
-    from torchtraj.evaluation.match import check_testset_matches
-
-    validation = ValidationSettings.from_dict(validation)
-    if validation is None:
-        return None
-    try:
-        cases = validation.cases()
-    except StoreError as exc:
-        raise ConfigError(f"validation.testset: {exc}") from exc
-    check_testset_matches(validation.testset, cases, system, problem, policy="this run (validation.testset)")
-    return validation
 
 
 def make_testset(
@@ -230,8 +214,8 @@ def export_run(policy, out, overwrite: bool = False, *, attempt: int | None = No
     unbounded control box or an existing ``out`` without ``overwrite``."""
     from torchtraj.errors import ExportError, StoreError
     from torchtraj.export import export_policy
-    from torchtraj.learning.rundir import RunDirectory
     from torchtraj.policy import load_policy
+    from torchtraj.run import RunDirectory
 
     run = RunDirectory(policy)
     if Path(out).exists() and not overwrite:

@@ -11,7 +11,6 @@ override that contradicts the run (another system, other dimensions) is a :class
 
 from __future__ import annotations
 
-import csv
 import logging
 import numbers
 from pathlib import Path
@@ -19,9 +18,9 @@ from pathlib import Path
 import torch
 
 from approximators import Approximator
-from torchtraj.errors import ConfigError, StoreError
-from torchtraj.learning.rundir import RunDirectory
+from torchtraj.errors import ConfigError
 from torchtraj.problem import PointToPointProblem
+from torchtraj.run import RunDirectory
 from torchtraj.simulation import Handover, LearnedPolicy, Policy
 from torchtraj.systems import ControlSystem, as_system, system_path
 from torchtraj.validation import as_tensor, check_matrix
@@ -113,16 +112,7 @@ def _check_index(name: str, value, minimum: int) -> int:
 def attempt_for_budget(run_dir: str | Path, budget: int) -> int:
     """The (0-based) attempt after which the run at ``run_dir`` held ``budget`` successful
     trajectories, read from its ``log.csv``; a :class:`ConfigError` if it never did."""
-    budget = _check_index("budget", budget, 1)
-    run = RunDirectory(run_dir)
-    if not run.log.is_file():
-        raise StoreError(f"{run.log}: no log; is {run.root} a torchtraj run directory?")
-    with open(run.log, newline="") as fh:
-        for row in csv.DictReader(fh):
-            if int(row["successes"]) >= int(budget):
-                return int(row["attempt"])
-    raise ConfigError(f"{run.root} never reached {budget} successful trajectories; continue it with a larger "
-                      "budget or pick a smaller one")
+    return RunDirectory(run_dir).attempt_for_budget(_check_index("budget", budget, 1))
 
 
 def load_policy(run_dir: str | Path, attempt: int | None = None, *, budget: int | None = None, system=None,
@@ -153,7 +143,4 @@ def load_policy(run_dir: str | Path, attempt: int | None = None, *, budget: int 
         raise ConfigError("give attempt or budget, not both")
     if budget is not None:
         attempt = attempt_for_budget(run.root, budget)
-    path = run.latest_approximator if attempt is None else run.approximator_at(attempt)
-    if not path.is_file():
-        raise StoreError(f"{path}: no approximator saved for attempt {attempt}")
-    return TrainedPolicy(Approximator.load(path), resolved_system, resolved_problem, settings)
+    return TrainedPolicy(run.load_approximator(attempt), resolved_system, resolved_problem, settings)

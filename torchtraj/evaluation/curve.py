@@ -5,7 +5,7 @@
 For each budget ``k`` the approximator the run held after its ``k``-th successful trajectory
 (:func:`torchtraj.policy.attempt_for_budget`; nothing is retrained) is evaluated into
 ``<out_dir>/budget_<k>/`` (table, summary, figures; ``budget_005``, :mod:`torchtraj.evaluation.layout`)
-and the success rate against ``k`` is drawn with :func:`torchtraj.study.curves.plot_learning_curves`
+and the success rate against ``k`` is drawn with :func:`torchtraj.evaluation.plots.plot_learning_curves`
 (``learning_curve.png`` and ``.pdf``).
 Evaluations already in ``out_dir`` are reused, so a longer run only adds its new budgets.
 """
@@ -20,7 +20,7 @@ import pandas as pd
 from torchtraj.errors import ConfigError
 from torchtraj.evaluation.layout import budget_dir
 from torchtraj.evaluation.metric_table import values
-from torchtraj.learning.rundir import RunDirectory
+from torchtraj.run import RunDirectory
 
 __all__ = ["learning_curve"]
 
@@ -37,14 +37,14 @@ def learning_curve(run_dir: str | Path, testset: str | Path, budgets: list[int],
         out_dir: where ``budget_<k>/`` and the figure go (default: ``<run_dir>/learning_curve``).
         handover: evaluate with the run's LQR-PI hand-over near the goal.
         label: the curve's name in the legend (default: the run directory's name).
-        metric: ``success`` or ``reached`` (:data:`torchtraj.study.curves.CURVE_METRICS`).
+        metric: ``success`` or ``reached`` (:data:`torchtraj.evaluation.plots.CURVE_METRICS`).
         settings: further arguments of :func:`torchtraj.evaluation.evaluate` (``limit``, ``rtol``, ...).
 
     Returns the table (one row per budget: ``budget, n, success, reached, median_final_distance``,
     rates in percent) and the figure's path; the table is also written as ``learning_curve.csv``.
     """
+    from torchtraj.evaluation.plots import plot_learning_curves
     from torchtraj.evaluation.run import evaluate
-    from torchtraj.study.curves import plot_learning_curves
 
     run = RunDirectory(run_dir)
     budgets = sorted({int(k) for k in budgets})
@@ -52,8 +52,8 @@ def learning_curve(run_dir: str | Path, testset: str | Path, budgets: list[int],
         raise ConfigError("learning_curve needs at least one budget")
     out = Path(out_dir) if out_dir is not None else run.root / "learning_curve"
     label = label or run.root.resolve().name
-    info = json.loads(run.info.read_text()) if run.info.is_file() else {}
-    approximator = str((info.get("approximator") or {}).get("class_path", "approximator")).rpartition(".")[2]
+    recorded = (run.read_info().approximator if run.info.is_file() else None) or {}
+    approximator = str(recorded.get("class_path", "approximator")).rpartition(".")[2]
     rows = []
     for k in budgets:
         sub = budget_dir(out, k)

@@ -7,6 +7,8 @@ per-trajectory tables, sized and lettered for a paper.
   approach (eq. 12), one box per policy;
 - :func:`plot_joint_space`, :func:`plot_tip_path`, :func:`plot_failures`: a few rollouts against
   their references;
+- :func:`plot_learning_curves`: success against the number of trajectories, median and range over
+  seeds (:func:`curve_summary`), for one run's curve and a study's;
 - :func:`compare_runs`: Fig. 2 and Fig. 3 for several result directories side by side.
 
 Every function writes a PNG to ``path`` and a PDF (vector) beside it, and returns the PNG's
@@ -31,9 +33,11 @@ from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
 from torchtraj.errors import StoreError
 from torchtraj.evaluation.metric_table import column as table_column
+from torchtraj.evaluation.metric_table import view
 
-__all__ = ["ONE_COLUMN", "TWO_COLUMN", "compare_runs", "paper_style", "plot_failures", "plot_fig2", "plot_fig3",
-           "plot_joint_space", "plot_tip_path", "save_figure", "state_units"]
+__all__ = ["CURVE_METRICS", "ONE_COLUMN", "TWO_COLUMN", "compare_runs", "curve_summary", "paper_style", "plot_failures",
+           "plot_fig2", "plot_fig3", "plot_joint_space", "plot_learning_curves", "plot_tip_path", "save_figure",
+           "state_units"]
 
 #: figure widths of a two-column paper [in]
 ONE_COLUMN, TWO_COLUMN = 3.5, 7.0
@@ -334,6 +338,55 @@ def plot_tip_path(rollouts: list[dict], system, path: Path | str, width: float =
         ax.tick_params(labelsize=6)
         ax.legend(loc="upper left", fontsize=6, frameon=False)
         ax.set_title("tip path: closed loop (solid) vs optimal (dashed)")
+        return save_figure(fig, path)
+
+
+# --- learning curves: success against the number of trajectories (one run's, a study's) ---------------
+#: what a curve can show: its column in the curve table -> axis label (the curve view's percentages)
+CURVE_METRICS = {m.name: f"{m.heading} [{m.unit}]" for m in view("curve") if m.summary == "percent"}
+
+
+def curve_summary(table: pd.DataFrame, metric: str = "success") -> pd.DataFrame:
+    """Per (approximator, scenario, budget): seeds, median, min, max, mean and std of ``metric``."""
+    grouped = table.groupby(["approximator", "scenario", "budget"], sort=True)[metric]
+    out = grouped.agg(seeds="count", median="median", min="min", max="max", mean="mean", std="std")
+    return out.reset_index()
+
+
+def plot_learning_curves(table: pd.DataFrame, path: Path | str, metric: str = "success",
+                         title: str | None = None) -> Path:
+    """One panel per approximator: ``metric`` against the number of trajectories, one line per
+    scenario (median over seeds, the band spans min to max over seeds).  PNG and PDF."""
+    if metric not in CURVE_METRICS:
+        raise StoreError(f"unknown curve metric {metric!r}; known: {sorted(CURVE_METRICS)}")
+    summary = curve_summary(table, metric)
+    approximators = list(dict.fromkeys(summary["approximator"]))
+    scenarios = list(dict.fromkeys(table.sort_values("scenario")["scenario"]))
+    colours = {s: matplotlib.colormaps["tab10"](i % 10) for i, s in enumerate(scenarios)}
+    width = ONE_COLUMN if len(approximators) == 1 else TWO_COLUMN
+    with paper_style():
+        fig = Figure(figsize=(width, 2.6), layout="constrained")
+        axes = fig.subplots(1, len(approximators), squeeze=False, sharey=True)
+        for ax, approximator in zip(axes[0], approximators):
+            part = summary[summary["approximator"] == approximator]
+            for scenario in scenarios:
+                s = part[part["scenario"] == scenario]
+                if s.empty:
+                    continue
+                low, high = int(s["seeds"].min()), int(s["seeds"].max())
+                seeds = str(low) if low == high else f"{low}-{high}"
+                ax.plot(s["budget"], s["median"], marker="o", ms=3, lw=1.2, color=colours[scenario],
+                        label=f"{scenario} ({seeds} seed{'s' if high != 1 else ''})")
+                ax.fill_between(s["budget"], s["min"], s["max"], color=colours[scenario], alpha=0.15, lw=0)
+            ax.set_title(approximator)
+            ax.set_xlabel("trajectories in the training set")
+            ax.set_xticks(sorted(int(k) for k in part["budget"].unique()))  # the budgets evaluated
+            ax.set_ylim(0, 100)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", frameon=False, fontsize="x-small")  # each panel its own seeds
+        axes[0, 0].set_ylabel(CURVE_METRICS[metric])
+        if title:
+            fig.suptitle(title)
         return save_figure(fig, path)
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from torchtraj.errors import ConfigError
 from torchtraj.policy import TrainedPolicy, _resolve_problem, _resolve_system, load_policy
 from torchtraj.problem import PointToPointProblem
+from torchtraj.run import RunDirectory
 from torchtraj.simulation import Handover, Policy, SwitchedPolicy
 from torchtraj.simulation.handover import read_settings_file
 from torchtraj.systems import ControlSystem, as_system
@@ -87,7 +88,7 @@ def resolve(policy, system=None, problem=None, handover: bool = False,
     settings = _settings(handover_settings)
     source = type(policy).__name__
     is_path = isinstance(policy, (str, os.PathLike))
-    is_run = is_path and Path(policy).is_dir() and (Path(policy) / "run.json").is_file()
+    is_run = is_path and Path(policy).is_dir() and RunDirectory(policy).info.is_file()
     if is_path and not is_run and (":" not in str(policy) or Path(policy).exists()):
         why = "is a folder without run.json" if Path(policy).is_dir() else "is a file" if Path(policy).exists() \
             else "does not exist"

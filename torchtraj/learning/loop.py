@@ -24,6 +24,7 @@ import logging
 import random
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,14 +34,13 @@ from tqdm.auto import tqdm
 
 from torchtraj.errors import ConfigError, NoSuccessError, OutOfBoundsError, ShapeError, StoreError
 from torchtraj.io import atomic_write_bytes
+from torchtraj.learning.callbacks import IterationEnd, LoopCallback
 from torchtraj.learning.context import StrategySimulation, make_flow, make_rollout
 from torchtraj.learning.loggers import make_logger
-from torchtraj.learning.progress import ValidationSettings
-from torchtraj.learning.rundir import RunDirectory
-from torchtraj.learning.runinfo import RunInfo
 from torchtraj.learning.settings import HermiteSimpson, Transcription
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.problem import PointToPointProblem
+from torchtraj.run import RunDirectory, RunInfo
 from torchtraj.simulation.handover import Handover
 from torchtraj.strategies import Candidate, RoundRobin, Strategy, StrategyContext
 from torchtraj.strategies.config import plain
@@ -108,11 +108,12 @@ class LearningLoop:
 
     ``logger``: a shorthand (``"csv"``, ``"tensorboard"``, ``"none"``), a ``{class_path, init_args}``
     mapping of any Lightning logger or an instance (:func:`~torchtraj.learning.loggers.make_logger`);
-    it gets the run's settings as hyperparameters and every attempt's numbers.  ``validation``
-    (:class:`~torchtraj.learning.progress.ValidationSettings`, off by default) evaluates the current
-    policy on a few test starts every ``every`` attempts.
+    it gets the run's settings as hyperparameters and every attempt's numbers.  ``callbacks``
+    (:class:`~torchtraj.learning.callbacks.LoopCallback`) are called after every iteration and add
+    their numbers to its record, e.g. the validation on a few test starts that
+    :func:`torchtraj.experiment.fit` builds from its ``validation`` settings.
 
-    :meth:`run` writes ``run.json`` (:class:`~torchtraj.learning.runinfo.RunInfo`, with its checksum) once the
+    :meth:`run` writes ``run.json`` (:class:`~torchtraj.run.RunInfo`, with its checksum) once the
     directory is checked and locked, before the first iteration, so a run
     started from Python loads like one started by the CLI or a study.
     """
@@ -124,7 +125,7 @@ class LearningLoop:
                  simulation: StrategySimulation | None = None, progress: bool = True,
                  logger="csv", fingerprint: dict | None = None, handover=None, seed: int = 0,
                  threads: int | None = 1, point_spacing: str = "uniform",
-                 validation: ValidationSettings | dict | None = None):
+                 callbacks: Sequence[LoopCallback] = ()):
         _check_count("budget", budget, 1)
         _check_count("points_per_trajectory", points_per_trajectory, 2, MAX_POINTS_PER_TRAJECTORY)
         if max_failures is not None:
@@ -139,7 +140,10 @@ class LearningLoop:
         self.max_failures = int(budget if max_failures is None else max_failures)
         self.simulation = simulation or StrategySimulation()
         self.progress, self.logger_name = progress, logger
-        self.validation = ValidationSettings.from_dict(validation)
+        self.callbacks = list(callbacks)
+        for callback in self.callbacks:
+            if not callable(getattr(callback, "on_iteration_end", None)):
+                raise ConfigError(f"callbacks: {callback!r} has no on_iteration_end(state) (a LoopCallback)")
         self.seed = int(seed)
         if point_spacing not in ("uniform", "control"):
             raise ConfigError(f"point_spacing must be 'uniform' or 'control', got {point_spacing!r}")
@@ -199,8 +203,9 @@ class LearningLoop:
         logger = make_logger(self.logger_name, self.dir.root)
         if logger is not None:
             hparams = {**self.run_info().to_dict(), "budget": self.budget, "max_failures": self.max_failures,
-                       "seed": self.seed, "point_spacing": self.point_spacing, "fingerprint": self.fingerprint,
-                       "validation": None if self.validation is None else self.validation.to_dict()}
+                       "seed": self.seed, "point_spacing": self.point_spacing, "fingerprint": self.fingerprint}
+            for callback in self.callbacks:
+                hparams.update(getattr(callback, "hparams", dict)())
             with warnings.catch_warnings():  # a resumed run appends to its own log directory
                 warnings.filterwarnings("ignore", message=".*exists and is not empty.*")
                 logger.log_hyperparams(json.loads(json.dumps(hparams, default=str)))
@@ -210,14 +215,9 @@ class LearningLoop:
         """Read-only checks of the run directory; returns the verified checkpoint (None if new)."""
         state = self.dir.load_checkpoint()
         stored = state["fingerprint"] if state is not None else None
-        manifest = self.dir.trajectories / "manifest.json"
-        if state is None and manifest.is_file():  # at most killed in its first iteration
-            try:
-                data = json.loads(manifest.read_text())
-                stored, keys = data["provenance"].get("fingerprint"), sorted(data["entries"])
-            except (OSError, ValueError, AttributeError, KeyError, TypeError) as exc:
-                raise StoreError(f"{manifest}: unreadable or corrupted manifest ({exc}); restore it from a "
-                                 "backup or start a new run directory") from exc
+        manifest = self.dir.read_store_manifest() if state is None else None
+        if manifest is not None:  # at most killed in its first iteration
+            stored, keys = manifest
             later = [k for k in keys if k != "attempt_0000"] + [p.name for p in self.dir.approximator_files()
                                                                  if p.name != "attempt_0000.pt"]
             if later:
@@ -292,7 +292,7 @@ class LearningLoop:
                     break
                 record = self._iteration(state, Candidate.from_dict(state["candidate"]), solver, store,
                                          trajectories, ctx)
-                self._validate(record, last=state["successes"] >= self.budget)
+                self._call_back(record, last=state["successes"] >= self.budget)
                 state["records"].append(record)
                 self._save(state)
                 if logger is not None:
@@ -310,34 +310,19 @@ class LearningLoop:
         self.dir.write_log(state["records"])  # also repairs a log a kill left one record behind
         return LoopResult(self.dir.root, state["successes"], state["attempt"], state["records"], stopped)
 
-    def _validate(self, record: dict, last: bool) -> None:
-        """The current policy on the validation starts (if due), into ``record``."""
-        if self.validation is None or not getattr(self.approximator, "is_fitted", False):
-            return
-        if not self.validation.due(record["attempt"], last):
-            return
-        rng = _rng_state()
-        try:
-            with torch.random.fork_rng(devices=[]):
-                record.update(self.validation.evaluate(self.approximator, self.system, self.problem, self.handover))
-        finally:
-            _set_rng_state(rng)
-        log.info("attempt %d: validation success %.0f %% of %d starts, median final distance %.3g",
-                 record["attempt"], 100 * record["val_success"], record["val_n"], record["val_median_final_distance"])
-
-    def _write_fit_history(self, attempt: int) -> None:
-        """The approximator's per-epoch losses of its last fit (neural approximators) as
-        ``fit_history/attempt_<n>.csv`` of the run directory."""
-        history = getattr(self.approximator, "fit_history", None)
-        if not history:
-            return
-        import pandas as pd
-
-        from torchtraj.io import atomic_write_text
-
-        path = self.dir.root / "fit_history" / f"attempt_{attempt:04d}.csv"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, pd.DataFrame(history).to_csv(index=False))
+    def _call_back(self, record: dict, last: bool) -> None:
+        """Every callback's numbers into ``record``, each with the random-number state restored after it."""
+        for callback in self.callbacks:
+            state = IterationEnd(attempt=record["attempt"], last=last, record=dict(record),
+                                 approximator=self.approximator, system=self.system, problem=self.problem,
+                                 handover=self.handover, run_dir=self.dir.root)
+            rng = _rng_state()
+            try:
+                with torch.random.fork_rng(devices=[]):
+                    metrics = callback.on_iteration_end(state)
+            finally:
+                _set_rng_state(rng)
+            record.update(metrics or {})
 
     def _iteration(self, state: dict, candidate: Candidate, solver, store, trajectories, ctx) -> dict:
         attempt = state["attempt"]
@@ -362,7 +347,8 @@ class LearningLoop:
             update = self.approximator.add_data(torch.as_tensor(x), torch.as_tensor(u), self.data_filter)
             record.update(offered=update.filter.n_offered, kept=update.filter.n_kept, filter=update.filter.summary(),
                           fit_loss=float(update.fit.loss))
-            self._write_fit_history(attempt)
+            if getattr(self.approximator, "fit_history", None):  # a neural approximator's epoch losses
+                self.dir.write_fit_history(attempt, self.approximator.fit_history)
             state["successes"] += 1
         else:
             state["failures"] += 1
