@@ -89,6 +89,23 @@ def test_run_directory_holds_everything_and_the_policy_loads(tmp_path):
     assert more.successes == 4 and len(more.records) == 4
 
 
+def test_a_resume_keeps_the_run_s_provenance_and_records_itself(tmp_path, monkeypatch):
+    # run.json says where a run came from; continuing it at another commit appends, never rewrites
+    import torchtraj.provenance as prov
+
+    run = tmp_path / "run"
+    monkeypatch.setattr(prov, "git_commit", lambda path=None: "aaaa")
+    tiny_loop(run, [HaltonStrategy(mu=0.3)], budget=1).run()
+    first = json.loads((run / "run.json").read_text())
+    assert first["provenance"]["commit"] == "aaaa" and "resumes" not in first["provenance"]
+    monkeypatch.setattr(prov, "git_commit", lambda path=None: "bbbb+dirty")
+    tiny_loop(run, [HaltonStrategy(mu=0.3)], budget=2).run()
+    second = json.loads((run / "run.json").read_text())
+    assert second["provenance"]["commit"] == "aaaa" and second["versions"] == first["versions"]
+    assert [r["commit"] for r in second["provenance"]["resumes"]] == ["bbbb+dirty"]
+    torchtraj.load_policy(run)  # the rewritten record keeps a valid checksum
+
+
 def _fit_command(run_dir, budget):
     return [sys.executable, "-m", "torchtraj.cli", "fit", "--config", str(CONFIG), "--run.run_dir",
             str(run_dir), "--run.progress", "false", "--run.logger", "none", "--budget", str(budget)]

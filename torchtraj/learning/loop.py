@@ -265,7 +265,10 @@ class LearningLoop:
             state = self._load_state()
             store = TrajectoryStore(self.dir.trajectories, provenance={"fingerprint": self.fingerprint})
             trajectories = {key: store.read(key) for key in store.keys()}  # verifies every checksum
-            self.dir.write_info(self.run_info())  # with its checksum, once the directory is checked
+            info = self.run_info()
+            if self.dir.info.is_file():  # a resume keeps where the run came from and adds itself
+                info = info.resumed_from(self.dir.read_info())
+            self.dir.write_info(info)  # with its checksum, once the directory is checked
             for name, data in self.run_files.items():
                 atomic_write_bytes(self.dir.root / name, data)
             result = self._iterate(state, store, trajectories)

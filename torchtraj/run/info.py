@@ -18,7 +18,7 @@ Runs of version 0.1.0 wrote ``{"system": "manutec_r3", "system_config": {...}, "
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 from torchtraj.errors import StoreError
 from torchtraj.problem import PointToPointProblem
@@ -76,6 +76,16 @@ class RunInfo:
                    points_per_trajectory=points_per_trajectory,
                    handover=None if handover is None else Handover.from_dict(handover).to_dict(),
                    versions=library_versions(), provenance=provenance())
+
+    def resumed_from(self, previous: RunInfo) -> RunInfo:
+        """This record for a run that continues ``previous`` (the ``run.json`` already there): the
+        creation's ``provenance`` and ``versions`` are kept, and this process's commit and library
+        versions are appended to ``provenance["resumes"]`` (a resume never rewrites where a run
+        came from)."""
+        resumes = list(previous.provenance.get("resumes", []))
+        resumes.append({"commit": self.provenance.get("commit"), "versions": self.provenance.get("versions", {})})
+        provenance = {**previous.provenance, "resumes": resumes}
+        return replace(self, provenance=provenance, versions=previous.versions or self.versions)
 
     def to_dict(self) -> dict:
         return jsonable(asdict(self))
