@@ -49,10 +49,19 @@ class Box:
         return Box(centre - (1 + fraction) * half, centre + (1 + fraction) * half)
 
     def _bounds_like(self, v):
+        """``(lower, upper)`` in ``v``'s kind: tensors in its dtype and device (made once per dtype and device:
+        converting them costs more than clipping a small batch), else the numpy arrays."""
         if isinstance(v, torch.Tensor):
-            return (torch.as_tensor(self.lower, dtype=v.dtype, device=v.device),
-                    torch.as_tensor(self.upper, dtype=v.dtype, device=v.device))
+            cache = self.__dict__.setdefault("_tensors", {})  # not a field: frozen, compared and printed without it
+            key = (v.dtype, v.device)
+            if key not in cache:
+                cache[key] = (torch.as_tensor(self.lower, dtype=v.dtype, device=v.device),
+                              torch.as_tensor(self.upper, dtype=v.dtype, device=v.device))
+            return cache[key]
         return self.lower, self.upper
+
+    def __getstate__(self):  # the tensor cache is rebuilt lazily (it may live on a GPU)
+        return {k: v for k, v in self.__dict__.items() if k != "_tensors"}
 
     def contains(self, v, tol: float = 0.0):
         """Whether each ``v (..., n)`` lies inside (boolean of shape ``(...)``)."""

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -38,6 +39,7 @@ from torchtraj.box import Box
 from torchtraj.errors import ConfigError, ShapeError
 from torchtraj.simulation.policies import Policy
 from torchtraj.simulation.steppers import DP_ERROR_ORDER, dopri5_step, rk4_step
+from torchtraj.systems.base import ControlSystem
 from torchtraj.validation import as_tensor, check_finite
 
 __all__ = ["EVENTS", "SimulationResult", "simulate"]
@@ -111,11 +113,12 @@ def _grid(t_eval, t_final: torch.Tensor, kw: dict) -> torch.Tensor:
     return grid.clone()
 
 
-def _along_step(step, t0: torch.Tensor, h: torch.Tensor, s_cap: torch.Tensor, sel: torch.Tensor):
-    """``state_at(tk, pos)`` on the dense output of ``step`` for rows ``sel`` (starts ``t0``, sizes ``h``)."""
+def _along_step(step, t0: torch.Tensor, h: torch.Tensor, s_cap: torch.Tensor, sel: torch.Tensor | None):
+    """``state_at(tk, pos)`` on the dense output of ``step`` for rows ``sel`` (``None``: all of the step's;
+    starts ``t0``, sizes ``h``)."""
     def state_at(tk, pos):
         s = torch.minimum(((tk - t0[pos]) / h[pos]).clamp(0.0, 1.0), s_cap[pos])
-        return step.interpolate(s, sel[pos])
+        return step.interpolate(s, pos if sel is None else sel[pos])
     return state_at
 
 
@@ -123,6 +126,21 @@ def _along_step(step, t0: torch.Tensor, h: torch.Tensor, s_cap: torch.Tensor, se
 # the parts of a simulation: the closed loop (right-hand side, guards), the recorder (full-batch outputs), the
 # working set (rows still running), step-size control, event location, mode transitions
 # ---------------------------------------------------------------------------------------------------------------
+def _all_finite(tensor: torch.Tensor) -> bool:
+    """Whether every entry is finite, at the cost of one sum: a NaN or infinity makes the sum non-finite,
+    so a finite sum proves it; a non-finite one (or an overflowing sum of finite values) is decided exactly."""
+    return math.isfinite(float(tensor.sum())) or bool(torch.isfinite(tensor).all())
+
+
+def _unchecked_dynamics(system) -> Callable | None:
+    """The formulation :meth:`~torchtraj.systems.ControlSystem.dynamics` evaluates after its input checks
+    (``_torch_dynamics``), for a system that keeps that :meth:`dynamics`; ``None`` for any other (a system
+    overriding :meth:`dynamics` is always called through it)."""
+    if isinstance(system, ControlSystem) and type(system).dynamics is ControlSystem.dynamics:
+        return system._torch_dynamics
+    return None
+
+
 @dataclass(eq=False)
 class _ClosedLoop:
     """The augmented state ``y = (x, aux[, cost])``, its right-hand side under a mode, and the event guards."""
@@ -140,50 +158,66 @@ class _ClosedLoop:
     kw: dict
     calls: int = 0  # batched right-hand-side evaluations
 
+    def __post_init__(self):
+        self.n_u = self.system.n_u
+        self.n_y = self.n_x + self.n_aux + int(self.running_cost is not None)
+        self.unchecked = _unchecked_dynamics(self.system)
+
     def split(self, yy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return yy[:, :self.n_x], yy[:, self.n_x:self.n_x + self.n_aux]
+        x = yy if self.n_y == self.n_x else yy[:, :self.n_x]
+        return x, yy[:, self.n_x:self.n_x + self.n_aux]
 
     def control(self, tt, yy, mm) -> torch.Tensor:
         x, aux = self.split(yy)
         return self.policy.control(tt, x, aux, mm)
 
+    def dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``system.dynamics(x, u)`` for finite states ``x (m, n_x)``: where the controls are a finite ``(m, n_u)``
+        tensor in ``x``'s dtype and device, its checks pass by construction and the unchecked formulation is
+        evaluated directly (the same operations); non-finite controls raise the same :class:`NonFiniteError`."""
+        f = self.unchecked
+        if f is None or type(u) is not torch.Tensor or u.shape != (x.shape[0], self.n_u) or u.dtype != x.dtype \
+                or u.device != x.device:
+            return self.system.dynamics(x, u)
+        if not _all_finite(u):
+            check_finite(u, "u")
+        return f(x, u)
+
+    def finite_rhs(self, tt, yy, m_rows) -> torch.Tensor:
+        x, aux = self.split(yy)
+        u = self.policy.control(tt, x, aux, m_rows)
+        parts = [self.dynamics(x, u), self.policy.aux_derivative(tt, x, aux, m_rows)]
+        if self.running_cost is not None:
+            parts.append(self.running_cost(x, u).reshape(-1, 1))
+        return torch.cat(parts, -1)
+
     def rhs(self, mm: torch.Tensor) -> Callable:
         """``rhs(t (m,), y (m, n_y), rows) -> ydot (m, n_y)`` with the modes ``mm (m,)`` in force."""
-        def finite_rhs(tt, yy, m_rows):
-            x, aux = self.split(yy)
-            u = self.policy.control(tt, x, aux, m_rows)
-            parts = [self.system.dynamics(x, u), self.policy.aux_derivative(tt, x, aux, m_rows)]
-            if self.running_cost is not None:
-                parts.append(self.running_cost(x, u).reshape(-1, 1))
-            return torch.cat(parts, -1)
-
         def rhs(tt, yy, _rows):
             self.calls += 1
-            ok = torch.isfinite(yy).all(-1)
-            if bool(ok.all()):
-                return finite_rhs(tt, yy, mm)
+            if _all_finite(yy):
+                return self.finite_rhs(tt, yy, mm)
             # an overflowed stage state: NaN derivatives for those rows (the dynamics would refuse
             # them), so that the step is rejected and the row ends as step_size_underflow / non_finite
+            ok = torch.isfinite(yy).all(-1)
             out = torch.full_like(yy, math.nan)
             if bool(ok.any()):
-                out[ok] = finite_rhs(tt[ok], yy[ok], mm[ok])
+                out[ok] = self.finite_rhs(tt[ok], yy[ok], mm[ok])
             return out
         return rhs
 
     def guards(self, tt, yy, mm) -> torch.Tensor:
         """``(m, 3)``: box excess, goal guard, policy guard; an event fires where one is >= 0."""
         x, aux = self.split(yy)
-        m = x.shape[0]
-        g = torch.full((m, 3), -math.inf, **self.kw)
-        if self.lo is not None:
-            g[:, 0] = torch.maximum(self.lo - x, x - self.hi).amax(-1)
-        g[:, 0] = torch.where(torch.isfinite(x).all(-1), g[:, 0], torch.full_like(g[:, 0], math.inf))
-        if self.goal is not None and self.stop_at_goal:
-            g[:, 1] = self.reach_tol - (x - self.goal).norm(dim=-1)
         pg = self.policy.guard(tt, x, aux, mm)
-        if pg is not None:
-            g[:, 2] = pg
-        return g
+        with_goal = self.goal is not None and self.stop_at_goal
+        off = None if self.lo is not None and with_goal and pg is not None else \
+            torch.full((x.shape[0],), -math.inf, **self.kw)  # a guard that never fires
+        box = off if self.lo is None else torch.maximum(self.lo - x, x - self.hi).amax(-1)
+        box = torch.where(torch.isfinite(x).all(-1), box, math.inf)
+        goal = self.reach_tol - (x - self.goal).norm(dim=-1) if with_goal else off
+        pg = off if pg is None else torch.as_tensor(pg, **self.kw).expand(x.shape[0])
+        return torch.stack([box, goal, pg], -1)
 
 
 @dataclass(eq=False)
@@ -191,7 +225,9 @@ class _WorkingSet:
     """The rows still running (positions index these): full-batch row numbers and integrator state.
 
     ``rows (m,)``, ``mode (m,)``, ``y (m, n_y)``, ``t (m,)``, the derivative ``f (m, n_y)`` at
-    ``(t, y)``, the next step size ``h (m,)``, and whether the last attempt was rejected.
+    ``(t, y)``, the next step size ``h (m,)``, whether the last attempt was rejected, the end times
+    ``t_end (m,)`` and the counters of accepted steps, rejected steps and evaluations (``(m,)`` int64,
+    written to the recorder when a row finishes).
     """
 
     rows: torch.Tensor
@@ -201,10 +237,16 @@ class _WorkingSet:
     f: torch.Tensor
     h: torch.Tensor
     rejected_last: torch.Tensor
+    t_end: torch.Tensor
+    n_steps: torch.Tensor
+    n_rej: torch.Tensor
+    n_fev: torch.Tensor
 
     def keep(self, mask: torch.Tensor) -> None:
         self.rows, self.mode, self.y, self.t = self.rows[mask], self.mode[mask], self.y[mask], self.t[mask]
         self.f, self.h, self.rejected_last = self.f[mask], self.h[mask], self.rejected_last[mask]
+        self.t_end, self.n_steps, self.n_rej, self.n_fev = \
+            self.t_end[mask], self.n_steps[mask], self.n_rej[mask], self.n_fev[mask]
 
 
 class _Recorder:
@@ -256,19 +298,27 @@ class _Recorder:
         total = int(counts.sum())
         if not total:
             return
-        ends = torch.cumsum(counts, 0)
-        # row position of every pending point (repeat_interleave, without its slow thread-pool path)
-        pos = torch.searchsorted(ends, torch.arange(total, device=r.device), right=True)
-        starts = ends - counts
-        kk = k0[pos] + torch.arange(total, device=r.device) - starts[pos]
-        rr = r[pos]
+        if r.shape[0] == 1:  # one row: the points k0, k0 + 1, ... (what the general case below gives it)
+            pos = torch.zeros(total, dtype=torch.long, device=r.device)
+            first = int(k0[0])
+            kk = torch.arange(first, first + total, device=r.device)
+            rr = r.expand(total)
+        else:
+            ends = torch.cumsum(counts, 0)
+            # row position of every pending point (repeat_interleave, without its slow thread-pool path)
+            pos = torch.searchsorted(ends, torch.arange(total, device=r.device), right=True)
+            starts = ends - counts
+            kk = k0[pos] + torch.arange(total, device=r.device) - starts[pos]
+            rr = r[pos]
         tk = self.grid[rr, kk]
+        mm_k = mm[pos]
         y_k = state_at(tk, pos)
         x_k, aux_k = self.loop.split(y_k)
         self.x[rr, kk] = x_k
-        self.aux[rr, kk] = aux_k
-        self.u[rr, kk] = self.loop.control(tk, y_k, mm[pos])
-        self.mode[rr, kk] = mm[pos]
+        if self.loop.n_aux:
+            self.aux[rr, kk] = aux_k
+        self.u[rr, kk] = self.loop.policy.control(tk, x_k, aux_k, mm_k)
+        self.mode[rr, kk] = mm_k
         if self.with_cost:
             self.cost[rr, kk] = y_k[:, -1]
         self.next_k[r] = torch.maximum(k0, k1)
@@ -282,6 +332,7 @@ class _Recorder:
         self.y_final[r] = y
         self.mode_final[r] = mode
         self.u_final[r] = self.loop.control(t, y, mode)  # committed states are finite
+        self.n_steps[r], self.n_rej[r], self.n_fev[r] = ws.n_steps[sel], ws.n_rej[sel], ws.n_fev[sel]
         # grid points at exactly the event time get the final state
         self.fill_grid(r, t, lambda tk, pos: y[pos], mode)
 
@@ -313,30 +364,34 @@ class _StepControl:
     max_step: float
     err_mask: torch.Tensor  # (n_y,) bool: components under error control
 
-    @property
+    @cached_property
     def n_err(self) -> int:
         return int(self.err_mask.sum())
 
-    def initial(self, loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, t_end: torch.Tensor) -> torch.Tensor:
+    def _errors(self, v: torch.Tensor) -> torch.Tensor:
+        """The components of ``v (m, n_y)`` under error control (``v`` itself where they are all)."""
+        return v if self.n_err == self.err_mask.shape[0] else v[:, self.err_mask]
+
+    def initial(self, loop: _ClosedLoop, ws: _WorkingSet) -> torch.Tensor:
         """First step sizes ``(m,)`` (Hairer, Norsett & Wanner; as scipy), capped at ``max_step``."""
         t, y, f = ws.t, ws.y, ws.f
-        span = t_end[ws.rows] - t
+        span = ws.t_end - t
         if self.method == "rk4":
             h = torch.full_like(t, self.step_size)
         elif self.first_step is not None:
             h = torch.full_like(t, float(self.first_step))
         else:
-            err_mask, atol, rtol = self.err_mask, self.atol, self.rtol
-            ym = y[:, err_mask]
+            atol, rtol = self.atol, self.rtol
+            ym = self._errors(y)
             scale = atol + ym.abs() * rtol
             d0 = (ym / scale).pow(2).mean(-1).sqrt()
-            d1 = (f[:, err_mask] / scale).pow(2).mean(-1).sqrt()
+            d1 = (self._errors(f) / scale).pow(2).mean(-1).sqrt()
             h0 = torch.where((d0 < 1e-5) | (d1 < 1e-5), torch.full_like(d0, 1e-6), 0.01 * d0 / d1)
             h0 = torch.minimum(h0, span.clamp_min(1e-12))
             y1 = y + h0.unsqueeze(-1) * f
             f1 = loop.rhs(ws.mode)(t + h0, y1, ws.rows)
-            rec.n_fev[ws.rows] += 1
-            d2 = ((f1 - f)[:, err_mask] / scale).pow(2).mean(-1).sqrt() / h0
+            ws.n_fev += 1
+            d2 = (self._errors(f1 - f) / scale).pow(2).mean(-1).sqrt() / h0
             dmax = torch.maximum(d1, d2)
             h1 = torch.where(dmax <= 1e-15, torch.maximum(torch.full_like(h0, 1e-6), h0 * 1e-3),
                              (0.01 / dmax) ** (1.0 / (DP_ERROR_ORDER + 1)))
@@ -347,42 +402,50 @@ class _StepControl:
         return torch.minimum(h, torch.full_like(h, self.max_step))
 
     def assess(self, step, ws: _WorkingSet, h_try: torch.Tensor):
-        """``(finite, accept, h_next)`` for an attempted ``step`` of sizes ``h_try`` (all ``(m,)``)."""
-        y = ws.y
-        finite = torch.isfinite(step.y1).all(-1) & torch.isfinite(step.f1).all(-1)
+        """``(finite, accept, h_next)`` for an attempted ``step`` of sizes ``h_try`` (all ``(m,)``);
+        ``finite`` is ``None`` where the whole step is finite."""
+        y1, f1 = step.y1, step.f1
+        finite = None if _all_finite(y1) and _all_finite(f1) else \
+            torch.isfinite(y1).all(-1) & torch.isfinite(f1).all(-1)
         if step.error is None:  # fixed step: a non-finite step is not taken (the row ends non_finite)
+            if finite is None:
+                return None, torch.ones_like(h_try, dtype=torch.bool), ws.h
             return finite, finite.clone(), ws.h
-        scale = self.atol + torch.maximum(y.abs(), step.y1.abs())[:, self.err_mask] * self.rtol
-        err = (step.error[:, self.err_mask] / scale).pow(2).sum(-1).div(self.n_err).sqrt()
-        err = torch.where(finite, err, torch.full_like(err, math.inf))
+        scale = self.atol + self._errors(torch.maximum(ws.y.abs(), y1.abs())) * self.rtol
+        err = (self._errors(step.error) / scale).pow(2).sum(-1).div(self.n_err).sqrt()
+        if finite is not None:
+            err = torch.where(finite, err, math.inf)
         accept = err <= 1.0
-        # step-size update (scipy's RK45 rule)
+        # step-size update (scipy's RK45 rule); err = 0 gives an infinite power, clamped to _MAX_FACTOR
         exponent = -1.0 / (DP_ERROR_ORDER + 1)
-        factor = torch.where(err == 0, torch.full_like(err, _MAX_FACTOR),
-                             (_SAFETY * err.pow(exponent)).clamp(_MIN_FACTOR, _MAX_FACTOR))
-        factor = torch.where(accept & ws.rejected_last, factor.clamp_max(1.0), factor)
-        factor = torch.where(~accept, factor.clamp(_MIN_FACTOR, 1.0), factor)
-        factor = torch.where(torch.isfinite(err), factor, torch.full_like(err, _MIN_FACTOR))
-        return finite, accept, torch.minimum(h_try * factor, torch.full_like(h_try, self.max_step))
+        factor = (_SAFETY * err.pow(exponent)).clamp(_MIN_FACTOR, _MAX_FACTOR)
+        # no growth right after a rejection, and none when rejected (the factor is >= _MIN_FACTOR already)
+        factor = torch.where(~accept | ws.rejected_last, factor.clamp_max(1.0), factor)
+        factor = torch.where(torch.isfinite(err), factor, _MIN_FACTOR)
+        h_next = h_try * factor
+        if self.max_step < math.inf:
+            h_next = torch.minimum(h_next, torch.full_like(h_try, self.max_step))
+        return finite, accept, h_next
 
 
-def _locate_events(loop: _ClosedLoop, step, ws: _WorkingSet, h_try: torch.Tensor, acc: torch.Tensor,
-                   t1: torch.Tensor, y1: torch.Tensor, s_end: torch.Tensor) -> torch.Tensor:
-    """Locate the events of the accepted positions ``acc`` on the dense output by bisection.
+def _locate_events(loop: _ClosedLoop, step, t0: torch.Tensor, h: torch.Tensor, mode: torch.Tensor,
+                   acc: torch.Tensor | None, t1: torch.Tensor, y1: torch.Tensor, s_end: torch.Tensor):
+    """Locate the events of accepted steps on the dense output of ``step`` by bisection.
 
-    ``t1, y1, s_end (len(acc), ...)`` (step ends) are moved to the event where one fires. Returns
-    ``which (len(acc),)``: the guard that fired (0 box, 1 goal, 2 policy) or -1.
+    ``t0, h, mode (n,)``: the starts, sizes and modes of the accepted steps, at positions ``acc (n,)`` of
+    the step (``None``: all of them); ``t1, y1, s_end (n, ...)`` (step ends) are moved to the event where
+    one fires. Returns ``which (n,)``: the guard that fired (0 box, 1 goal, 2 policy) or -1; ``None``
+    where none fired.
     """
-    g1 = loop.guards(t1, y1, ws.mode[acc])
+    g1 = loop.guards(t1, y1, mode)
     fire = (g1 >= 0).any(-1)
-    which = torch.full_like(acc, -1)
     if not bool(fire.any()):
-        return which
-    t, mode = ws.t, ws.mode
+        return None
+    which = torch.full_like(fire, -1, dtype=torch.long)
     fi = fire.nonzero().squeeze(1)
     lo_s, hi_s = torch.zeros_like(t1[fi]), torch.ones_like(t1[fi])
-    sel_f = acc[fi]
-    t_f, h_f, mode_f = t[sel_f], h_try[sel_f], mode[sel_f]
+    sel_f = fi if acc is None else acc[fi]
+    t_f, h_f, mode_f = t0[fi], h[fi], mode[fi]
     h_max = float(h_f.max())
     for _ in range(_BISECTIONS):
         mid = (lo_s + hi_s) / 2
@@ -428,7 +491,7 @@ def _transition(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, ti: torch.Te
     ok = ti[~failed]
     if ok.numel():
         ws.f[ok] = loop.rhs(mode[ok])(t[ok], y[ok], rows[ok])
-        rec.n_fev[rows[ok]] += 1
+        ws.n_fev[ok] += 1
     return failed
 
 
@@ -458,9 +521,9 @@ def _start(loop: _ClosedLoop, rec: _Recorder, x0: torch.Tensor, t_end: torch.Ten
     start_code[failed] = POLICY_FAIL
     start_code[g0[:, 0] >= 0] = LEFT_BOX
     f = loop.rhs(mode)(t, y, rows)
-    rec.n_fev += 1
-    ws = _WorkingSet(rows, mode, y, t, f, torch.zeros(B, **loop.kw),
-                     torch.zeros(B, dtype=torch.bool, device=device))
+    counter = torch.zeros(B, dtype=torch.long, device=device)
+    ws = _WorkingSet(rows, mode, y, t, f, torch.zeros(B, **loop.kw), torch.zeros(B, dtype=torch.bool, device=device),
+                     t_end, counter, counter.clone(), counter + 1)
     ended = start_code > 0
     if bool(ended.any()):
         rec.finish(ws, ended.nonzero().squeeze(1), start_code[ended])
@@ -471,49 +534,69 @@ def _start(loop: _ClosedLoop, rec: _Recorder, x0: torch.Tensor, t_end: torch.Ten
     return ws
 
 
-def _advance(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, control: _StepControl, stepper,
-             t_end: torch.Tensor) -> torch.Tensor:
-    """One attempted step for every running row; commits accepted steps, returns end codes ``(m,)`` (0: running)."""
+def _advance(loop: _ClosedLoop, rec: _Recorder, ws: _WorkingSet, control: _StepControl, stepper):
+    """One attempted step for every running row; commits accepted steps, returns end codes ``(m,)`` (0: running),
+    or ``None`` where no row ended.
+
+    Where every step is accepted (the common case), the accepted rows are the working set itself: no
+    row selection is copied, and the step's end states become the working set's."""
     rows, t, y = ws.rows, ws.t, ws.y
-    te = t_end[rows]
-    last = ws.h * (1 + 1e-9) >= te - t  # tolerate round-off in t, so no sliver of a last step
-    h_try = torch.where(last, te - t, ws.h)
+    te = ws.t_end
+    gap = te - t
+    last = ws.h * (1 + 1e-9) >= gap  # tolerate round-off in t, so no sliver of a last step
+    h_try = torch.where(last, gap, ws.h)
     step = stepper(loop.rhs(ws.mode), t, y, ws.f, h_try, rows)
-    rec.n_fev[rows] += step.n_fev
+    ws.n_fev += step.n_fev
     finite, accept, h_next = control.assess(step, ws, h_try)
-    rec.n_rej[rows[~accept]] += 1
-    ws.rejected_last = ~accept
+    ws.rejected_last = rejected = ~accept
+    ws.n_rej += rejected
+    ws.n_steps += accept
 
-    end_code = torch.zeros_like(rows)
-    bad = ~finite & (step.error is None)
-    tiny = ~accept & (h_next < 10 * torch.finfo(y.dtype).eps * t.abs().clamp_min(1e-300))
-    end_code[tiny] = UNDERFLOW
-    end_code[bad] = NON_FINITE
+    m, n_acc = rows.shape[0], int(accept.sum())
+    end_code = None
+    if n_acc < m:
+        end_code = torch.zeros_like(rows)
+        tiny = rejected & (h_next < 10 * torch.finfo(y.dtype).eps * t.abs().clamp_min(1e-300))
+        end_code[tiny] = UNDERFLOW
+        if finite is not None and step.error is None:
+            end_code[~finite] = NON_FINITE
+    if n_acc:
+        acc = None if n_acc == m else accept.nonzero().squeeze(1)  # None: every position
 
-    acc = accept.nonzero().squeeze(1)
-    if acc.numel():
-        t1 = torch.where(last[acc], te[acc], t[acc] + h_try[acc])
-        y1, f1 = step.y1[acc], step.f1[acc]
+        def accepted(v: torch.Tensor) -> torch.Tensor:
+            return v if acc is None else v[acc]
+
+        t0, h_acc, last_acc, mode_acc, r_acc = accepted(t), accepted(h_try), accepted(last), accepted(ws.mode), \
+            accepted(rows)
+        t1 = torch.where(last_acc, accepted(te), t0 + h_acc)
+        y1, f1 = accepted(step.y1), accepted(step.f1)
         s_end = torch.ones_like(t1)
-        which = _locate_events(loop, step, ws, h_try, acc, t1, y1, s_end)
+        which = _locate_events(loop, step, t0, h_acc, mode_acc, acc, t1, y1, s_end)
         # dense output on the grid for accepted rows, before any transition
-        r_acc = rows[acc]
-        rec.fill_grid(r_acc, t1, _along_step(step, t[acc], h_try[acc], s_end, acc), ws.mode[acc])
+        rec.fill_grid(r_acc, t1, _along_step(step, t0, h_acc, s_end, acc), mode_acc)
         # commit the accepted step
-        t[acc], y[acc], ws.f[acc] = t1, y1, f1
-        rec.n_steps[r_acc] += 1
+        if acc is None:
+            ws.t, ws.y, ws.f = t1, y1, f1
+        else:
+            t[acc], y[acc], ws.f[acc] = t1, y1, f1
         rec.track_closest(r_acc, t1, y1)
-        ac = end_code[acc]
-        ac = torch.where(last[acc] & (which < 0), torch.full_like(ac, HORIZON), ac)
-        ac = torch.where(which == 1, torch.full_like(ac, REACHED), ac)
-        ac = torch.where(which == 0, torch.full_like(ac, LEFT_BOX), ac)
-        trans = which == 2
-        if bool(trans.any()):
-            failed = _transition(loop, rec, ws, acc[trans])
-            sub = ac[trans]
-            sub[failed] = POLICY_FAIL
-            ac[trans] = sub
-        end_code[acc] = ac
+        if which is not None or bool(last_acc.any()):
+            if which is None:
+                which = torch.full_like(r_acc, -1)
+            ac = torch.zeros_like(r_acc)
+            ac = torch.where(last_acc & (which < 0), torch.full_like(ac, HORIZON), ac)
+            ac = torch.where(which == 1, torch.full_like(ac, REACHED), ac)
+            ac = torch.where(which == 0, torch.full_like(ac, LEFT_BOX), ac)
+            trans = which == 2
+            if bool(trans.any()):
+                failed = _transition(loop, rec, ws, trans.nonzero().squeeze(1) if acc is None else acc[trans])
+                sub = ac[trans]
+                sub[failed] = POLICY_FAIL
+                ac[trans] = sub
+            if acc is None:
+                end_code = ac
+            else:
+                end_code[acc] = ac
     ws.h = h_next
     return end_code
 
@@ -616,19 +699,24 @@ def simulate(
     rec = _Recorder(loop, grid, n_u, n_y, with_cost)
     ws = _start(loop, rec, x0, t_end)
     if ws.rows.numel():
-        ws.h = control.initial(loop, rec, ws, t_end)
+        ws.h = control.initial(loop, ws)
 
     stepper = dopri5_step if method == "dopri5" else rk4_step
     bar = tqdm(total=B, desc="simulate", leave=False, disable=not progress)
     bar.update(B - ws.rows.numel())
+    attempts = 0  # no row has taken more steps than this
     while ws.rows.numel():
-        over = rec.n_steps[ws.rows] >= max_steps
-        if bool(over.any()):
-            rec.finish(ws, over.nonzero().squeeze(1), torch.full_like(ws.rows[over], MAX_STEPS))
-            bar.update(int(over.sum()))
-            ws.keep(~over)
+        if attempts >= max_steps:
+            over = ws.n_steps >= max_steps
+            if bool(over.any()):
+                rec.finish(ws, over.nonzero().squeeze(1), torch.full_like(ws.rows[over], MAX_STEPS))
+                bar.update(int(over.sum()))
+                ws.keep(~over)
+                continue
+        end_code = _advance(loop, rec, ws, control, stepper)
+        attempts += 1
+        if end_code is None:
             continue
-        end_code = _advance(loop, rec, ws, control, stepper, t_end)
         ended = end_code > 0
         if bool(ended.any()):
             rec.finish(ws, ended.nonzero().squeeze(1), end_code[ended])

@@ -39,6 +39,11 @@ DP_P = (
 )
 #: error-estimator order of DOPRI5, for the step-size exponent -1/(order+1)
 DP_ERROR_ORDER = 4
+# the non-zero coefficients as (stage, coefficient) pairs, in stage order (the sums below skip the zeros)
+_DP_A_TERMS = tuple(tuple((j, a) for j, a in enumerate(row) if a != 0.0) for row in DP_A)
+_DP_B_TERMS = tuple((j, b) for j, b in enumerate(DP_B) if b != 0.0)
+_DP_E_TERMS = tuple((j, e) for j, e in enumerate(DP_E) if e != 0.0)
+_DP_P_TENSORS: dict = {}  # DP_P as a (7, 4) tensor per (dtype, device), built once
 
 
 @dataclass
@@ -57,15 +62,18 @@ def dopri5_step(rhs, t, y, f0, h, rows) -> Step:
     hc = h.unsqueeze(-1)
     k = [f0]
     for i in range(1, 6):
-        dy = sum(a * k[j] for j, a in enumerate(DP_A[i]) if a != 0.0)
+        dy = sum(a * k[j] for j, a in _DP_A_TERMS[i])
         k.append(rhs(t + DP_C[i] * h, y + hc * dy, rows))
-    y1 = y + hc * sum(b * k[j] for j, b in enumerate(DP_B) if b != 0.0)
+    y1 = y + hc * sum(b * k[j] for j, b in _DP_B_TERMS)
     t1 = t + h
     f1 = rhs(t1, y1, rows)
     k.append(f1)
-    error = hc * sum(e * k[j] for j, e in enumerate(DP_E) if e != 0.0)
+    error = hc * sum(e * k[j] for j, e in _DP_E_TERMS)
     stages = torch.stack(k, 0)  # (7, B, n_y)
-    P = torch.tensor(DP_P, dtype=y.dtype, device=y.device)  # (7, 4)
+    key = (y.dtype, y.device)
+    P = _DP_P_TENSORS.get(key)
+    if P is None:
+        P = _DP_P_TENSORS[key] = torch.tensor(DP_P, dtype=y.dtype, device=y.device)  # (7, 4)
 
     def interpolate(s: torch.Tensor, sel: torch.Tensor) -> torch.Tensor:
         powers = torch.stack([s, s * s, s ** 3, s ** 4], -1)  # (m, 4)
