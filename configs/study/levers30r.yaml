@@ -17,8 +17,9 @@ scenarios:
   latin_hypercube: configs/scenarios/levers30r/latin_hypercube.yaml
 grid:   # in order of priority: a partly done study has the comparison with the base first
   - {scenarios: [base, margin10], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
-  - {scenarios: [latin_hypercube, points80, margin20], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
+  - {scenarios: [latin_hypercube, points80], approximators: [fast], seeds: [0, 1, 2, 3, 4]}
   - {scenarios: [latin_hypercube], approximators: [ensemble], seeds: [0, 1, 2, 3, 4]}
+  - {scenarios: [margin20], approximators: [fast], seeds: [0, 1, 2, 3, 4]}   # after margin10 fell to 53 %
 evaluations:
   distance_groups:              # selection set, Sec. III-A: success d < 0.15, no box exit
     testset: data/cache/testsets/distance_groups
