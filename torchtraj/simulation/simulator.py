@@ -186,7 +186,9 @@ class _ClosedLoop:
     def finite_rhs(self, tt, yy, m_rows) -> torch.Tensor:
         x, aux = self.split(yy)
         u = self.policy.control(tt, x, aux, m_rows)
-        parts = [self.dynamics(x, u), self.policy.aux_derivative(tt, x, aux, m_rows)]
+        parts = [self.dynamics(x, u)]  # torch.cat copies it: the derivative is the simulator's own tensor
+        if self.n_aux:
+            parts.append(self.policy.aux_derivative(tt, x, aux, m_rows))
         if self.running_cost is not None:
             parts.append(self.running_cost(x, u).reshape(-1, 1))
         return torch.cat(parts, -1)
