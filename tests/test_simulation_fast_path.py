@@ -44,6 +44,7 @@ from torchtraj.systems.manutec_r3 import GEAR
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "simulation_reference.npz"
 F64 = torch.float64
+COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_calls")
 FIELDS = ("t", "x", "u", "aux", "mode", "cost", "event_time", "x_final", "u_final", "aux_final", "mode_final",
           "cost_final", "switch_time", "closest_distance", "closest_time", "n_steps", "n_rejected", "n_fev")
 
@@ -250,11 +251,13 @@ def test_results_equal_the_stored_ones(case, reference):
     for key, value in got.items():
         ref = reference[f"{case}.{key}"]
         assert value.dtype == ref.dtype and value.shape == ref.shape, (case, key)
-        if same_platform or value.dtype.kind not in "f":
+        if same_platform:
             assert value.tobytes() == ref.tobytes(), (case, key, value, ref)
-        else:  # other kernels round otherwise
+        elif value.dtype.kind == "f":  # other kernels round otherwise (and may take a step more or less)
             tol = 1e-4 if value.dtype == np.float32 else 1e-6
             np.testing.assert_allclose(value, ref, rtol=tol, atol=tol * 1e-2, equal_nan=True, err_msg=f"{case}.{key}")
+        elif key not in COUNTERS:
+            assert value.tobytes() == ref.tobytes(), (case, key, value, ref)
 
 
 def test_the_cases_cover_the_events():
