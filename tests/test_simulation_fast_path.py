@@ -6,7 +6,8 @@ horizons, rejected steps, overflow, ``max_steps``; float32 and float64) are comp
 results of the simulator as it was before the overhead was cut, stored in
 ``tests/data/simulation_reference.npz``: every array byte for byte (NaN after the events, signs of
 zeros), the events and the counters exactly.  On a platform other than the one that wrote the file
-(another torch, CPU capability or machine) the arrays are compared to round-off instead.
+(another torch, CPU capability or machine) the float arrays are compared to round-off instead, the
+step counters not at all, the rest exactly.
 
 Rewrite the references only from the code *before* a change that should keep them, e.g.::
 
