@@ -46,6 +46,15 @@ def test_a_bad_ipopt_option_stops_fit_before_the_run_directory_exists(tmp_path):
         refused(tmp_path, match, "--solver.init_args.ipopt_options", json.dumps(options))
 
 
+def test_a_bad_ipopt_option_stops_testset_before_the_store_exists(tmp_path):
+    from torchtraj.ocp.testsets import generate_testset
+
+    with pytest.raises(ConfigError, match=r"^ipopt_options\.bogus_option: IPOPT has no option"):
+        generate_testset("distance_groups", tmp_path / "store", n_per_group=1, system="double_integrator",
+                         ipopt_options={"bogus_option": 1}, executor="serial", progress=False)
+    assert not (tmp_path / "store").exists()
+
+
 # --- the accelerator and the validation fraction of a neural approximator ------------------
 def _missing_accelerator() -> str:
     """An accelerator Lightning knows that this machine lacks (cuda on a machine without a GPU)."""

@@ -210,7 +210,7 @@ class Workbench:
         Args:
             run_dir: the run directory.
         """
-        from torchtraj.learning import RunDirectory
+        from torchtraj.run import RunDirectory
 
         gone = RunDirectory(run_dir).forget_history()
         print(f"{run_dir}: forgot {len(gone)} per-attempt approximator(s)" + (f" ({gone[0]} ... {gone[-1]})"

@@ -24,6 +24,7 @@ from torchtraj.dirlock import DirectoryLock
 from torchtraj.errors import ConfigError, NoSuccessError
 from torchtraj.io import remove_stray_tmp
 from torchtraj.ocp.collocation import MAX_INTERVALS, SolverSpec
+from torchtraj.ocp.ipopt import check_ipopt_options
 from torchtraj.ocp.parallel import solve_many
 from torchtraj.ocp.store import TrajectoryStore
 from torchtraj.parallel import ExecutorSpec
@@ -116,6 +117,7 @@ def generate_testset(
         raise ConfigError(f"intervals must be an integer in [1, {MAX_INTERVALS}], got {intervals!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers must be a positive integer or None, got {workers!r}")
+    check_ipopt_options(ipopt_options)  # by IPOPT itself, before the store is written (the value stays as given)
     model = as_system(system, **dict(system_config or {}))
     # a named system keeps the arguments as given (the provenance of existing stores stays the same)
     config = checked_config(model) if isinstance(system, ControlSystem) else dict(system_config or {})
